@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import logging
+
+logger = logging.getLogger(__name__)
+
 
 def register() -> None:
     """Register the policy, the environment and the dataset filter with LeRobot.
@@ -9,3 +13,8 @@ def register() -> None:
     Each part registers itself on import; a part whose optional dependency is missing is
     skipped so that the curation engine still works.
     """
+    try:
+        # Registers `--policy.type=phase_mlp` (PreTrainedConfig.register_subclass on import).
+        from lerobot_phasecure.policies.phase_mlp import configuration_phase_mlp  # noqa: F401
+    except ImportError as e:  # lerobot missing or incompatible
+        logger.warning("phase_mlp policy not registered: %s", e)
