@@ -15,6 +15,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "score": ("lerobot_phasecure.scripts.score:main", "score every episode of a LeRobotDataset"),
     "curate": ("lerobot_phasecure.scripts.curate:main", "write a curated copy of a LeRobotDataset"),
     "report": ("lerobot_phasecure.scripts.report:main", "write an HTML report of a scores table"),
+    "train": ("lerobot_phasecure.training:main", "train the phase_mlp policy on a dataset (or its kept episodes)"),
     "demo": ("lerobot_phasecure.scripts.demo:main", "the main job on its embedded default"),
 }
 
