@@ -1,1 +1,33 @@
+"""lerobot-phasecure: score, rank and drop the episodes of a LeRobotDataset, per task phase
+or over the whole trajectory.
+
+    from lerobot_phasecure import curate
+    result = curate("path/to/dataset", strategy="uniform", metric="gripper_timing")
+    result.kept_episodes, result.scores
+"""
+
+from __future__ import annotations
+
 __version__ = "0.1.0"
+
+# Imported lazily so that LeRobot's start-up import of the plugin stays cheap.
+_EXPORTS = {
+    "curate": "lerobot_phasecure.curation",
+    "CurationResult": "lerobot_phasecure.curation",
+    "load_episodes": "lerobot_phasecure.episodes",
+    "EpisodeBatch": "lerobot_phasecure.episodes",
+    "DatasetError": "lerobot_phasecure.episodes",
+    "Selection": "lerobot_phasecure.strategies",
+    "CurationConfigError": "lerobot_phasecure.strategies",
+    "Phase": "lerobot_phasecure.phases",
+    "write_curated_dataset": "lerobot_phasecure.export",
+}
+__all__ = ["__version__", *_EXPORTS]
+
+
+def __getattr__(name: str):
+    if name in _EXPORTS:
+        import importlib
+
+        return getattr(importlib.import_module(_EXPORTS[name]), name)
+    raise AttributeError(f"module 'lerobot_phasecure' has no attribute {name!r}")

@@ -1,0 +1,238 @@
+"""`curate`: the one function that every entry point (the CLI, the lerobot-train filter,
+the experiments) calls to score a dataset's episodes and choose which to keep."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+from tqdm.auto import tqdm
+
+from lerobot_phasecure.episodes import (
+    DEFAULT_ACTION_KEY,
+    DEFAULT_PHASE_KEY,
+    DEFAULT_STATE_KEY,
+    EpisodeBatch,
+    load_episodes,
+)
+from lerobot_phasecure.metrics import METRIC_NAMES, dataset_context, get_metric, make_segments, motion_channels
+from lerobot_phasecure.phases import Phase
+from lerobot_phasecure.strategies import (
+    Plan,
+    Selection,
+    aggregate_ranks,
+    check_keep_fraction,
+    keep_count,
+    make_plan,
+    rank_normalise,
+    segment_name,
+    select_top,
+)
+
+CHUNK_SIZE = 1024
+ALL_SEGMENTS: tuple[Phase | None, ...] = (None, *Phase)
+
+
+def score_column(phase: Phase | None, metric: str) -> str:
+    return f"score.{segment_name(phase)}.{metric}"
+
+
+def rank_column(phase: Phase | None, metric: str) -> str:
+    return f"rank.{segment_name(phase)}.{metric}"
+
+
+def score_segments(
+    batch: EpisodeBatch,
+    requests: list[tuple[Phase | None, str]],
+    *,
+    chunk_size: int = CHUNK_SIZE,
+    progress: bool = False,
+) -> dict[tuple[Phase | None, str], np.ndarray]:
+    """Score every episode of `batch` for each (segment, metric) request.
+
+    Fitted metrics are fitted once on every episode's segment and score them all in one
+    call. The others score chunk by chunk of `chunk_size` episodes, so their working
+    memory does not grow with the number of episodes.
+
+    Returns:
+        {(segment, metric): (E,) scores}, higher = better, NaN for an absent segment.
+    """
+    requests = list(dict.fromkeys(requests))
+    motion = motion_channels(batch)
+    contexts = {phase: dataset_context(batch, phase) for phase in {p for p, _ in requests}}
+    out: dict[tuple[Phase | None, str], np.ndarray] = {}
+    bar = tqdm(requests, desc="scoring", unit="metric", disable=not progress, leave=False)
+    for phase, name in bar:
+        bar.set_postfix_str(f"{segment_name(phase)}/{name}")
+        metric = get_metric(name)
+        context = contexts[phase]
+        if metric.fitted:
+            out[(phase, name)] = metric.fit_score(make_segments(batch, phase, motion=motion, context=context))
+            continue
+        scores = np.empty(batch.num_episodes)
+        for start in range(0, batch.num_episodes, chunk_size):
+            rows = slice(start, start + chunk_size)
+            scores[rows] = metric.score(make_segments(batch, phase, rows, motion=motion, context=context))
+        out[(phase, name)] = scores
+    return out
+
+
+@dataclass
+class CurationResult:
+    """What `curate` decided, and why.
+
+    Attributes:
+        kept_episodes: sorted episode indices to keep.
+        dropped_episodes: sorted episode indices to drop.
+        scores: one row per episode: `score.<segment>.<metric>` raw scores,
+            `rank.<segment>.<metric>` per-segment ranks in (0, 1] (higher = better), the
+            `aggregate`, its `position` (1 = best) and `kept`.
+        settings: the exact settings, JSON-serialisable, to reproduce the decision.
+    """
+
+    kept_episodes: list[int]
+    dropped_episodes: list[int]
+    scores: pd.DataFrame
+    settings: dict = field(default_factory=dict)
+
+    def settings_json(self) -> str:
+        return json.dumps(self.settings, indent=2, sort_keys=True) + "\n"
+
+
+def curate(
+    dataset: str | Path | EpisodeBatch,
+    strategy: str = "phase_gated",
+    *,
+    metric: str | None = None,
+    phase_metrics: dict[str, str] | None = None,
+    selection: str | Path | Selection | None = None,
+    threshold: float | None = None,
+    phase_success: dict[str, float] | None = None,
+    aggregate: str = "mean",
+    keep_fraction: float = 0.75,
+    state_key: str = DEFAULT_STATE_KEY,
+    action_key: str = DEFAULT_ACTION_KEY,
+    phase_key: str | None = DEFAULT_PHASE_KEY,
+    gripper_channel: int | str | None = None,
+    truncate: int | None = None,
+    episodes: list[int] | None = None,
+    score_all: bool = False,
+    chunk_size: int = CHUNK_SIZE,
+    progress: bool = False,
+) -> CurationResult:
+    """Score the episodes of a LeRobotDataset and keep the best `keep_fraction`.
+
+    Args:
+        dataset: a dataset root, a repo id in the local LeRobot cache, or an
+            already-loaded `EpisodeBatch`.
+        strategy: ``global``, ``uniform`` or ``phase_gated``.
+        metric: the metric of ``global`` and ``uniform``, and the fallback of a
+            thresholded ``phase_gated``.
+        phase_metrics: {phase: metric} for ``phase_gated``.
+        selection: a selection file (or `Selection`) giving phase_metrics, and optionally
+            phase_success, threshold and the fallback metric; explicit arguments win.
+        threshold: with ``phase_gated``, phases whose `phase_success` is below it use
+            `metric` instead of their selected metric.
+        aggregate: how per-phase ranks combine: ``mean`` or ``worst_phase``.
+        keep_fraction: fraction of episodes kept, in (0, 1]; the count is rounded down.
+        state_key, action_key, phase_key, gripper_channel, truncate, episodes: how to read
+            the dataset (see `load_episodes`).
+        score_all: also score every metric on every segment, for the scores table.
+        chunk_size: episodes per chunk for the metrics that score chunk by chunk.
+        progress: show progress bars.
+
+    Returns:
+        A `CurationResult`.
+
+    Raises:
+        CurationConfigError: invalid settings, raised before the dataset is read.
+        DatasetError: a dataset that cannot be curated as asked.
+    """
+    if isinstance(selection, (str, Path)):
+        selection = Selection.load(selection)
+    if selection is not None:
+        phase_metrics = phase_metrics or selection.phase_metrics
+        phase_success = phase_success or selection.phase_success or None
+        threshold = threshold if threshold is not None else selection.threshold
+        metric = metric or selection.uniform_metric
+    keep_fraction = check_keep_fraction(keep_fraction)
+    plan = make_plan(
+        strategy,
+        metric=metric,
+        phase_metrics=phase_metrics,
+        threshold=threshold,
+        phase_success=phase_success,
+        aggregate=aggregate,
+    )
+
+    if isinstance(dataset, EpisodeBatch):
+        batch = dataset
+    else:
+        batch = load_episodes(
+            dataset,
+            state_key=state_key,
+            action_key=action_key,
+            phase_key=phase_key,
+            gripper_channel=gripper_channel,
+            truncate=truncate,
+            episodes=episodes,
+        )
+    count = keep_count(batch.num_episodes, keep_fraction)
+    if any(get_metric(m).needs_gripper for _, m in plan.assignments) and batch.gripper_channel is None:
+        from lerobot_phasecure.episodes import DatasetError
+
+        raise DatasetError(
+            f"gripper_timing needs the gripper channel and no state channel of {batch.state_names} "
+            "is named like 'gripper'. Pass gripper_channel= (index or name)."
+        )
+
+    requests = list(plan.assignments)
+    if score_all:
+        usable = [m for m in METRIC_NAMES if batch.gripper_channel is not None or not get_metric(m).needs_gripper]
+        requests += [(p, m) for p in ALL_SEGMENTS for m in usable]
+    scores = score_segments(batch, requests, chunk_size=chunk_size, progress=progress)
+
+    table = {"episode_index": batch.episode_index, "length": batch.lengths}
+    for phase in Phase:
+        table[f"frames.{phase.name}"] = batch.bounds[:, phase, 1] - batch.bounds[:, phase, 0]
+    for (phase, name), values in scores.items():
+        table[score_column(phase, name)] = values
+        table[rank_column(phase, name)] = rank_normalise(values)
+    ranks = np.stack([table[rank_column(p, m)] for p, m in plan.assignments], axis=1)
+    agg = aggregate_ranks(ranks, plan.aggregate)
+    kept = select_top(agg, batch.episode_index, count)
+    table["aggregate"] = agg
+    order = np.lexsort((batch.episode_index, -agg))
+    position = np.empty(batch.num_episodes, dtype=np.int64)
+    position[order] = np.arange(1, batch.num_episodes + 1)
+    table["position"] = position
+    table["kept"] = kept
+    frame = pd.DataFrame(table)
+
+    settings = {
+        **plan.describe(),
+        "metric": metric,
+        "phase_metrics": {segment_name(p): m for p, m in plan.assignments} if strategy == "phase_gated" else None,
+        "threshold": threshold,
+        "phase_success": phase_success,
+        "keep_fraction": keep_fraction,
+        "keep_count": count,
+        "num_episodes": batch.num_episodes,
+        "truncate": batch.horizon,
+        "phase_source": batch.phase_source,
+        "state_key": state_key,
+        "action_key": action_key,
+        "phase_key": phase_key,
+        "gripper_channel": None if batch.gripper_channel is None else batch.state_names[batch.gripper_channel],
+        "episodes": None if episodes is None else sorted(int(e) for e in episodes),
+        "dataset": None if batch.root is None else str(batch.root),
+    }
+    return CurationResult(
+        kept_episodes=sorted(int(e) for e in batch.episode_index[kept]),
+        dropped_episodes=sorted(int(e) for e in batch.episode_index[~kept]),
+        scores=frame,
+        settings=settings,
+    )

@@ -1,0 +1,199 @@
+"""What every metric shares: the batch of segments it scores, and the metric interface."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from lerobot_phasecure.episodes import EpisodeBatch
+from lerobot_phasecure.phases import Phase
+
+
+@dataclass
+class Segments:
+    """One phase (or the whole truncated trajectory) of a batch of episodes.
+
+    Segments are left-aligned and zero-padded to the longest one, so a metric works on
+    whole arrays and never loops over episodes.
+
+    Attributes:
+        states: (E, L, Ds) float64; frames at or beyond `length` are zero.
+        actions: (E, L, Da) float64, padded the same way.
+        length: (E,) valid frames of each segment; 0 for a phase absent from an episode.
+        source_length: (E,) the segment's length before truncation (the whole episode's
+            original length for the whole trajectory).
+        gripper_channel: index of the gripper channel in `states`, or None.
+        motion_channels: state channels that move within episodes, gripper excluded.
+        fps: sampling rate in Hz.
+        context: dataset-wide reference values (gripper threshold, action range, median
+            segment length), the same for every chunk of the dataset.
+    """
+
+    states: np.ndarray
+    actions: np.ndarray
+    length: np.ndarray
+    source_length: np.ndarray
+    gripper_channel: int | None
+    motion_channels: np.ndarray
+    fps: float
+    context: "DatasetContext"
+
+    @property
+    def num(self) -> int:
+        return int(self.length.shape[0])
+
+    @property
+    def valid(self) -> np.ndarray:
+        """(E, L) mask of the frames inside each segment."""
+        return np.arange(self.states.shape[1])[None, :] < self.length[:, None]
+
+    def resampled(self, values: np.ndarray, points: int) -> np.ndarray:
+        """`values` (E, L, D) sampled at `points` evenly spaced fractions of each segment.
+
+        Time-normalising makes segments of different lengths comparable. Empty segments
+        give zeros (their score is NaN anyway).
+        """
+        last = np.maximum(self.length - 1, 0).astype(np.float64)
+        idx = np.rint(np.linspace(0.0, 1.0, points)[None, :] * last[:, None]).astype(np.int64)
+        return np.take_along_axis(values, idx[:, :, None], axis=1)
+
+    def speed(self) -> np.ndarray:
+        """(E, L) speed of the motion channels (norm of the per-frame change times fps);
+        the last valid frame's speed and padding are zero."""
+        pos = self.states[:, :, self.motion_channels]
+        step = np.zeros(pos.shape[:2])
+        if pos.shape[1] > 1:
+            step[:, :-1] = np.linalg.norm(np.diff(pos, axis=1), axis=2)
+        inside = np.arange(pos.shape[1])[None, :] < (self.length[:, None] - 1)
+        return np.where(inside, step * self.fps, 0.0)
+
+
+@dataclass(frozen=True)
+class DatasetContext:
+    """Dataset-wide references that let a metric score any chunk of episodes alone.
+
+    Attributes:
+        gripper_threshold: midway between the lowest and highest gripper reading.
+        gripper_closed_is_high: whether readings above the threshold mean closed (a pick
+            starts open, so the side most episodes start on is open).
+        action_low / action_high: (Da,) range of each action channel.
+        median_source_length: median length of this segment before truncation.
+    """
+
+    gripper_threshold: float
+    gripper_closed_is_high: bool
+    action_low: np.ndarray
+    action_high: np.ndarray
+    median_source_length: float
+
+
+def dataset_context(batch: EpisodeBatch, phase: Phase | None) -> DatasetContext:
+    """The `DatasetContext` of `phase` (None: whole trajectory) over every episode of `batch`."""
+    if batch.gripper_channel is not None:
+        g = batch.states[:, :, batch.gripper_channel]
+        lo, hi = float(g.min()), float(g.max())
+        threshold = 0.5 * (lo + hi)
+        # A gripper that never moves is open throughout: put the threshold above it.
+        closed_is_high = bool(np.mean(g[:, 0] > threshold) < 0.5) if hi - lo > 1e-9 else True
+        if hi - lo <= 1e-9:
+            threshold = hi
+    else:
+        threshold, closed_is_high = float("nan"), True
+    if phase is None:
+        source = batch.lengths
+    else:
+        source = batch.bounds[:, phase, 1] - batch.bounds[:, phase, 0]
+    return DatasetContext(
+        gripper_threshold=threshold,
+        gripper_closed_is_high=closed_is_high,
+        action_low=batch.actions.min(axis=(0, 1)).astype(np.float64),
+        action_high=batch.actions.max(axis=(0, 1)).astype(np.float64),
+        median_source_length=float(np.median(source)),
+    )
+
+
+def motion_channels(batch: EpisodeBatch) -> np.ndarray:
+    """State channels that move within at least one episode, gripper and phase channels
+    excluded: positions of the arm, not constants such as an initial object position."""
+    spread = batch.states.max(axis=1) - batch.states.min(axis=1)
+    moving = (spread > 1e-9).any(axis=0)
+    keep = [
+        i
+        for i, name in enumerate(batch.state_names)
+        if moving[i] and i != batch.gripper_channel and "phase" not in name.lower()
+    ]
+    if not keep:
+        keep = [i for i in range(len(batch.state_names)) if i != batch.gripper_channel] or [0]
+    return np.asarray(keep, dtype=np.int64)
+
+
+def make_segments(
+    batch: EpisodeBatch,
+    phase: Phase | None,
+    rows: slice | np.ndarray = slice(None),
+    motion: np.ndarray | None = None,
+    context: DatasetContext | None = None,
+) -> Segments:
+    """The segments of `phase` (None: the whole truncated trajectory) for episodes `rows`.
+
+    `motion` and `context` default to those of the whole batch; pass them when building
+    the segments chunk by chunk so that they are computed once.
+    """
+    bounds = batch.bounds[rows]
+    num = bounds.shape[0]
+    if phase is None:
+        start = np.zeros(num, dtype=np.int64)
+        stop = np.full(num, batch.horizon, dtype=np.int64)
+        source = batch.lengths[rows]
+    else:
+        start, stop = bounds[:, phase, 0], bounds[:, phase, 1]
+        source = stop - start
+    length = np.maximum(stop - start, 0)
+    width = max(int(length.max()) if num else 1, 1)
+    frame = np.arange(width)[None, :]
+    valid = frame < length[:, None]
+    idx = np.where(valid, start[:, None] + frame, 0)
+    ep = np.arange(num)[:, None]
+    states = np.where(valid[..., None], batch.states[rows][ep, idx], 0.0).astype(np.float64)
+    actions = np.where(valid[..., None], batch.actions[rows][ep, idx], 0.0).astype(np.float64)
+    return Segments(
+        states=states,
+        actions=actions,
+        length=length.astype(np.int64),
+        source_length=np.asarray(source, dtype=np.int64),
+        gripper_channel=batch.gripper_channel,
+        motion_channels=motion_channels(batch) if motion is None else motion,
+        fps=batch.fps,
+        context=dataset_context(batch, phase) if context is None else context,
+    )
+
+
+class Metric:
+    """Scores a batch of segments; higher is a better episode.
+
+    Subclasses set `name` and implement `score`. Fitted metrics (`fitted = True`) learn
+    from the dataset being curated in `fit`, unsupervised, and must be fitted on the same
+    segments they score; `fit` returns self and what it learns ends in an underscore.
+    A segment with no frames scores NaN.
+    """
+
+    name: str = ""
+    fitted: bool = False
+    needs_gripper: bool = False
+
+    def fit(self, segments: Segments) -> "Metric":
+        return self
+
+    def score(self, segments: Segments) -> np.ndarray:
+        raise NotImplementedError
+
+    def fit_score(self, segments: Segments) -> np.ndarray:
+        return self.fit(segments).score(segments)
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}()"
+
+
+def empty_to_nan(scores: np.ndarray, segments: Segments) -> np.ndarray:
+    return np.where(segments.length > 0, scores, np.nan)

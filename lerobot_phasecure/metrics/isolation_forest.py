@@ -1,0 +1,34 @@
+"""Isolation forest: how hard a segment is to isolate from the rest of the dataset."""
+
+from __future__ import annotations
+
+import numpy as np
+from sklearn.ensemble import IsolationForest as _SkIsolationForest
+
+from lerobot_phasecure.metrics.base import Metric, Segments, empty_to_nan
+from lerobot_phasecure.metrics.features import Standardizer, trajectory_features
+
+
+class IsolationForestMetric(Metric):
+    """scikit-learn's isolation-forest `score_samples` on standardised trajectory features,
+    fitted once on the segments being curated and scoring them in one batched call.
+    Higher (less anomalous) is better."""
+
+    name = "isolation_forest"
+    fitted = True
+
+    def __init__(self, n_estimators: int = 100, random_state: int = 0):
+        self.n_estimators = n_estimators
+        self.random_state = random_state
+
+    def fit(self, segments: Segments) -> "IsolationForestMetric":
+        x = trajectory_features(segments)
+        keep = segments.length > 0
+        self.scaler_ = Standardizer().fit(x[keep])
+        self.forest_ = _SkIsolationForest(n_estimators=self.n_estimators, random_state=self.random_state)
+        self.forest_.fit(self.scaler_.transform(x[keep]))
+        return self
+
+    def score(self, segments: Segments) -> np.ndarray:
+        x = self.scaler_.transform(trajectory_features(segments))
+        return empty_to_nan(self.forest_.score_samples(x), segments)

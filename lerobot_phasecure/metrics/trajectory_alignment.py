@@ -1,0 +1,38 @@
+"""Trajectory alignment: how closely a segment follows the dataset's typical path."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from lerobot_phasecure.metrics.base import Metric, Segments, empty_to_nan
+
+POINTS = 32
+
+
+class TrajectoryAlignment(Metric):
+    """Minus the root-mean-square distance between a segment's time-normalised path
+    (moving state channels at `points` fractions of the segment, z-scored per channel)
+    and the per-point median path of the dataset. Higher is better aligned."""
+
+    name = "trajectory_alignment"
+    fitted = True
+
+    def __init__(self, points: int = POINTS):
+        self.points = points
+
+    def _path(self, segments: Segments) -> np.ndarray:
+        return segments.resampled(segments.states[:, :, segments.motion_channels], self.points)
+
+    def fit(self, segments: Segments) -> "TrajectoryAlignment":
+        path = self._path(segments)[segments.length > 0]
+        flat = path.reshape(-1, path.shape[2])
+        self.mean_ = flat.mean(axis=0)
+        std = flat.std(axis=0)
+        self.scale_ = np.where(std > 1e-12, std, 1.0)
+        self.median_ = np.median((path - self.mean_) / self.scale_, axis=0)
+        return self
+
+    def score(self, segments: Segments) -> np.ndarray:
+        z = (self._path(segments) - self.mean_) / self.scale_
+        rms = np.sqrt(((z - self.median_[None]) ** 2).mean(axis=(1, 2)))
+        return empty_to_nan(-rms, segments)
