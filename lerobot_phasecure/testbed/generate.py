@@ -135,6 +135,39 @@ def simulate_demo(task: TaskConfig, episode_index: int, defective: bool, defect:
     )
 
 
+def check_demo(task: TaskConfig | str, episode_index: int, defective: bool, defect: str = "early_release", seed: int = 0) -> dict:
+    """Simulate one demonstration on its first reset seed and report what the gates check.
+
+    Returns a dict: success (LIBERO's check held at any step), success_at_end, finished
+    (the expert reached its end), phase_lengths (frames per phase), sequential (phase
+    labels never go backwards), tracker_agrees (replaying the recorded observations through
+    a fresh PhaseTracker gives the recorded labels), object_lift (the object's highest rise
+    above its start, m) and the defect's ground truth.
+    """
+    from lerobot_phasecure.phases import NUM_PHASES  # noqa: PLC0415
+    from lerobot_phasecure.testbed.expert import ScriptedExpert  # noqa: PLC0415
+    from lerobot_phasecure.testbed.rollout import run_episode  # noqa: PLC0415
+    from lerobot_phasecure.testbed.tracker import PhaseTracker  # noqa: PLC0415
+
+    task = load_task(task) if isinstance(task, str) else task
+    policy = ScriptedExpert(task)
+    if defective:
+        policy = DefectivePolicy(policy, make_defect(defect, task), np.random.default_rng([seed, episode_index, 0]))
+    ep = run_episode(_env_for(task), policy, demo_seed(seed, episode_index, 0), stop_on_success=False, stop_when_done=True)
+    tracker = PhaseTracker(task)
+    replay = [int(tracker.update(s)[0]) for s in ep.state]
+    return {
+        "success": ep.success,
+        "success_at_end": ep.success_at_end,
+        "finished": bool(policy.done),
+        "phase_lengths": np.bincount(ep.phase, minlength=NUM_PHASES).tolist(),
+        "sequential": bool(np.all(np.diff(ep.phase) >= 0)),
+        "tracker_agrees": replay == ep.phase.tolist(),
+        "object_lift": float(ep.object_pos[:, 2].max() - ep.object_pos[0, 2]),
+        "ground_truth": policy.defect.ground_truth() if defective else {},
+    }
+
+
 def _episode_file(work: Path, index: int) -> Path:
     return work / f"episode_{index:05d}.npz"
 
