@@ -18,3 +18,8 @@ def register() -> None:
         from lerobot_phasecure.policies.phase_mlp import configuration_phase_mlp  # noqa: F401
     except ImportError as e:  # lerobot missing or incompatible
         logger.warning("phase_mlp policy not registered: %s", e)
+    try:
+        # Registers `--env.type=phasecure_libero` (LIBERO itself is imported only when an env is built).
+        from lerobot_phasecure import lerobot_env  # noqa: F401
+    except ImportError as e:
+        logger.warning("phasecure_libero environment not registered: %s", e)

@@ -162,7 +162,7 @@ def train_policy(
     output_dir: str | Path,
     epochs: int = 300,
     batch_size: int = 256,
-    num_threads: int | None = None,
+    num_threads: int | None = 1,
     policy_overrides: dict | None = None,
 ) -> Path:
     """Train a `phase_mlp` policy on the kept episodes of a dataset and save a LeRobot checkpoint.
@@ -178,6 +178,8 @@ def train_policy(
         batch_size: frames per optimiser step; the last batch of an epoch may be smaller,
             as in lerobot-train (`drop_last=False`).
         num_threads: torch CPU threads for the duration of training (None: leave as is).
+            Default 1: this small MLP gains little from a second thread, and on a shared
+            2-core machine 2 threads measured 10-50x slower per step than 1 under contention.
         policy_overrides: PhaseMLPConfig fields to change (e.g. {"hidden_dims": [128, 128]}).
 
     Returns:
@@ -304,8 +306,8 @@ class TrainConfig:
     epochs: int = 300
     # Frames per optimiser step.
     batch_size: int = 256
-    # Torch CPU threads while training.
-    num_threads: int = 2
+    # Torch CPU threads while training (1 is fastest on a busy machine; see train_policy).
+    num_threads: int = 1
     # Hidden-layer widths of the MLP.
     hidden_dims: list[int] = field(default_factory=lambda: [256, 256])
 

@@ -62,12 +62,13 @@ def make_synthetic_dataset(
     repo_id: str = "local/phasecure_synthetic",
     phase_offset: int = 0,
     phase_frames: tuple[int, ...] = PHASE_FRAMES,
+    state_dim: int = len(STATE_NAMES),
 ) -> Path:
     """Write `num_episodes` synthetic episodes as a LeRobotDataset under `root`; return `root`.
 
     `features` replaces the feature schema (to drop a feature in bad-input tests);
     `phase_offset` shifts every phase label (to write labels outside 0..3); `phase_frames`
-    sets the frames per phase.
+    sets the frames per phase; `state_dim` pads the state with zero channels.
     """
     from lerobot.datasets import LeRobotDataset
 
@@ -77,6 +78,8 @@ def make_synthetic_dataset(
     for _ in range(num_episodes):
         episode = synthetic_episode(rng, phase_frames)
         episode["observation.phase"] = episode["observation.phase"] + phase_offset
+        state = episode["observation.state"]
+        episode["observation.state"] = np.pad(state, ((0, 0), (0, state_dim - state.shape[1])))
         for t in range(len(episode["action"])):
             frame = {key: episode[key][t] for key in features}
             dataset.add_frame({**frame, "task": "pick the object and place it on the target"})
