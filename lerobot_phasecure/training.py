@@ -3,8 +3,9 @@
 `lerobot-train --policy.type=phase_mlp` trains the same model through LeRobot's generic
 loop (a DataLoader over `LeRobotDataset` items). The experiments train hundreds of
 policies, so this trainer loads the kept episodes' frames once into tensors, normalises
-them once with the policy's own preprocessor, and runs the policy's own `forward` loss
-with the optimiser of the policy's `get_optimizer_preset()` and the same gradient clip.
+them once with the policy's own preprocessor, assembles the policy's input once, and runs
+the policy's own loss (`PhaseMLPPolicy.loss`, which `forward` calls) with the optimiser of
+the policy's `get_optimizer_preset()` and lerobot-train's gradient clip.
 Normalisation statistics come from the episodes trained on, not from the whole dataset.
 It writes a LeRobot checkpoint folder that `PhaseMLPPolicy.from_pretrained`,
 `make_pre_post_processors(..., pretrained_path=...)` and `lerobot-eval --policy.path` load.
@@ -216,8 +217,11 @@ def train_policy(
         preprocessor, postprocessor = make_phase_mlp_pre_post_processors(config, dataset_stats=stats)
         tensors = {k: torch.as_tensor(v, dtype=torch.float32) for k, v in frames.items() if k != config.phase_key}
         tensors[config.phase_key] = torch.as_tensor(frames[config.phase_key], dtype=torch.int64)
-        # The policy's own preprocessor normalises every frame once, exactly as lerobot-train would per batch.
-        data = {k: v for k, v in preprocessor(tensors).items() if k in keys}
+        # The policy's own preprocessor normalises every frame once, exactly as lerobot-train
+        # does per batch, and the policy assembles every frame's input (state, phase one-hot)
+        # once; each step then runs the policy's loss on a batch of rows.
+        data = preprocessor(tensors)
+        inputs, targets = policy.model_input(data), data[ACTION]
 
         optimizer_cfg = config.get_optimizer_preset()
         optimizer = optimizer_cfg.build(policy.get_optim_params())
@@ -231,7 +235,7 @@ def train_policy(
             total = 0.0
             for start in range(0, num_frames, batch_size):
                 rows = order[start : start + batch_size]
-                loss, _ = policy.forward({k: v[rows] for k, v in data.items()})
+                loss, _ = policy.loss(inputs[rows], targets[rows])
                 optimizer.zero_grad(set_to_none=True)
                 loss.backward()
                 torch.nn.utils.clip_grad_norm_(params, optimizer_cfg.grad_clip_norm)

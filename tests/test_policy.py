@@ -105,6 +105,9 @@ def test_forward_loss_and_per_sample_loss():
     assert loss.ndim == 0 and per_sample.shape == (8,)
     assert torch.allclose(per_sample.mean(), loss)
     assert info["loss"] == pytest.approx(loss.item())
+    # The in-process trainer's path: input assembled once, then the same loss.
+    same, _ = policy.loss(policy.model_input(batch), batch["action"])
+    assert torch.equal(same, loss)
     loss.backward()
     assert all(p.grad is not None for p in policy.parameters())
 

@@ -121,11 +121,20 @@ class PhaseMLPPolicy(PreTrainedPolicy):
         Returns:
             The loss and a dict with its value as a float ("loss").
         """
-        prediction = self.mlp(self.model_input(batch))
-        target = batch[ACTION].reshape(prediction.shape)
-        per_sample = F.mse_loss(prediction, target, reduction="none").mean(dim=-1)
+        return self.loss(self.model_input(batch), batch[ACTION], reduction=reduction)
+
+    def loss(self, model_input: Tensor, target: Tensor, reduction: str = "mean") -> tuple[Tensor, dict]:
+        """The training loss from an already assembled `model_input` (see `forward`).
+
+        The in-process trainer assembles the input of every frame once and calls this per
+        batch, so both training paths share one loss.
+        """
+        prediction = self.mlp(model_input)
+        per_sample = F.mse_loss(prediction, target.reshape(prediction.shape), reduction="none").mean(dim=-1)
         if reduction == "none":
             return per_sample, {"loss": float(per_sample.mean().detach())}
+        if reduction != "mean":
+            raise ValueError(f"reduction must be 'mean' or 'none'; got {reduction!r}.")
         loss = per_sample.mean()
         return loss, {"loss": float(loss.detach())}
 
