@@ -145,6 +145,10 @@ class LiberoPickPlaceEnv:
         # LIBERO's placement samplers draw from numpy's global generator.
         np.random.seed(int(seed) % (2**32))
         obs = self._env.reset()
+        # robosuite integrates the gripper command and keeps it across a soft reset; a fresh
+        # episode must not inherit the last one's gripper (reproducibility).
+        for robot in self._env.env.robots:
+            robot.gripper.current_action = np.zeros(robot.gripper.dof)
         self._init_rot = _quat2mat(np.asarray(obs["robot0_eef_quat"]))
         self._object_init = np.asarray(obs[f"{self.task.object}_pos"], dtype=np.float64).copy()
         self._steps = 0
