@@ -216,8 +216,8 @@ class EvalConfig:
     output_json: str | None = None
 
 
-@draccus.wrap()
-def main(cfg: EvalConfig) -> None:
+def run(cfg: EvalConfig) -> EvalResult:
+    """Evaluate the policy `cfg` names; print and return the result. Checks run first."""
     import json  # noqa: PLC0415
 
     task = load_task(cfg.task)
@@ -241,6 +241,12 @@ def main(cfg: EvalConfig) -> None:
 
         with open(cfg.output_json, "w") as fh:
             json.dump({**asdict(result), "rate": result.rate, "checkpoint": cfg.checkpoint}, fh, indent=1)
+    return result
+
+
+@draccus.wrap()
+def main(cfg: EvalConfig) -> None:
+    run(cfg)
 
 
 if __name__ == "__main__":
