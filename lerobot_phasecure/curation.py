@@ -4,6 +4,7 @@ the experiments) calls to score a dataset's episodes and choose which to keep.""
 from __future__ import annotations
 
 import json
+import weakref
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -18,7 +19,14 @@ from lerobot_phasecure.episodes import (
     EpisodeBatch,
     load_episodes,
 )
-from lerobot_phasecure.metrics import METRIC_NAMES, dataset_context, get_metric, make_segments, motion_channels
+from lerobot_phasecure.metrics import (
+    METRIC_NAMES,
+    action_and_gripper_ranges,
+    dataset_context,
+    get_metric,
+    make_segments,
+    motion_channels,
+)
 from lerobot_phasecure.phases import Phase
 from lerobot_phasecure.strategies import (
     Plan,
@@ -44,6 +52,12 @@ def rank_column(phase: Phase | None, metric: str) -> str:
     return f"rank.{segment_name(phase)}.{metric}"
 
 
+# Scores are a pure function of the batch and the (segment, metric) pair (fitted metrics
+# use fixed random states), so every curate() call on the same loaded batch shares them:
+# a sweep over strategies scores each pair once.
+_SCORE_CACHE: "weakref.WeakKeyDictionary[EpisodeBatch, dict]" = weakref.WeakKeyDictionary()
+
+
 def score_segments(
     batch: EpisodeBatch,
     requests: list[tuple[Phase | None, str]],
@@ -53,31 +67,38 @@ def score_segments(
 ) -> dict[tuple[Phase | None, str], np.ndarray]:
     """Score every episode of `batch` for each (segment, metric) request.
 
-    Fitted metrics are fitted once on every episode's segment and score them all in one
-    call. The others score chunk by chunk of `chunk_size` episodes, so their working
-    memory does not grow with the number of episodes.
+    Segments are built chunk by chunk of `chunk_size` episodes, once per chunk for all the
+    metrics of that segment. Unfitted metrics score each chunk; fitted metrics describe
+    each chunk, then fit once on every episode's description and score them all in one
+    call. Working memory is bounded by the chunk, not the dataset (fitted metrics keep
+    their fixed-size descriptions of every episode).
 
     Returns:
         {(segment, metric): (E,) scores}, higher = better, NaN for an absent segment.
     """
-    requests = list(dict.fromkeys(requests))
-    motion = motion_channels(batch)
-    contexts = {phase: dataset_context(batch, phase) for phase in {p for p, _ in requests}}
-    out: dict[tuple[Phase | None, str], np.ndarray] = {}
-    bar = tqdm(requests, desc="scoring", unit="metric", disable=not progress, leave=False)
-    for phase, name in bar:
-        bar.set_postfix_str(f"{segment_name(phase)}/{name}")
-        metric = get_metric(name)
-        context = contexts[phase]
-        if metric.fitted:
-            out[(phase, name)] = metric.fit_score(make_segments(batch, phase, motion=motion, context=context))
-            continue
-        scores = np.empty(batch.num_episodes)
-        for start in range(0, batch.num_episodes, chunk_size):
-            rows = slice(start, start + chunk_size)
-            scores[rows] = metric.score(make_segments(batch, phase, rows, motion=motion, context=context))
-        out[(phase, name)] = scores
-    return out
+    cache = _SCORE_CACHE.setdefault(batch, {})
+    todo: dict[Phase | None, list[str]] = {}
+    for phase, name in dict.fromkeys(requests):
+        if (phase, name) not in cache:
+            todo.setdefault(phase, []).append(name)
+    if todo:
+        motion = motion_channels(batch)
+        ranges = action_and_gripper_ranges(batch)
+        bar = tqdm(total=sum(map(len, todo.values())), desc="scoring", unit="metric", disable=not progress, leave=False)
+        for phase, names in todo.items():
+            context = dataset_context(batch, phase, ranges=ranges)
+            metrics = {name: get_metric(name) for name in names}
+            parts: dict[str, list[np.ndarray]] = {name: [] for name in names}
+            for start in range(0, batch.num_episodes, chunk_size):
+                segments = make_segments(batch, phase, slice(start, start + chunk_size), motion=motion, context=context)
+                for name, metric in metrics.items():
+                    parts[name].append(metric.describe(segments) if metric.fitted else metric.score(segments))
+            for name, metric in metrics.items():
+                values = np.concatenate(parts[name])
+                cache[(phase, name)] = metric.fit(values).score_described(values) if metric.fitted else values
+                bar.update()
+        bar.close()
+    return {key: cache[key] for key in dict.fromkeys(requests)}
 
 
 @dataclass

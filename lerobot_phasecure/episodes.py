@@ -32,7 +32,7 @@ class DatasetError(ValueError):
     """The dataset cannot be curated as asked; the message says why and what to pass."""
 
 
-@dataclass
+@dataclass(eq=False)  # compared and hashed by identity: scores are cached per batch
 class EpisodeBatch:
     """Every episode of a dataset, truncated to one length, with its phase boundaries.
 

@@ -18,6 +18,7 @@ from lerobot_phasecure.metrics.action_entropy import ActionEntropy
 from lerobot_phasecure.metrics.base import (
     DatasetContext,
     Metric,
+    action_and_gripper_ranges,
     Segments,
     dataset_context,
     make_segments,
@@ -54,6 +55,7 @@ def get_metric(name: str) -> Metric:
 
 __all__ = [
     "DatasetContext",
+    "action_and_gripper_ranges",
     "dataset_context",
     "METRICS",
     "METRIC_NAMES",

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -18,8 +18,8 @@ class Segments:
     whole arrays and never loops over episodes.
 
     Attributes:
-        states: (E, L, Ds) float64; frames at or beyond `length` are zero.
-        actions: (E, L, Da) float64, padded the same way.
+        states: (E, L, Ds) float32; frames at or beyond `length` are zero.
+        actions: (E, L, Da) float32, padded the same way.
         length: (E,) valid frames of each segment; 0 for a phase absent from an episode.
         source_length: (E,) the segment's length before truncation (the whole episode's
             original length for the whole trajectory).
@@ -28,6 +28,7 @@ class Segments:
         fps: sampling rate in Hz.
         context: dataset-wide reference values (gripper threshold, action range, median
             segment length), the same for every chunk of the dataset.
+        cache: values derived from these segments that several metrics share.
     """
 
     states: np.ndarray
@@ -38,6 +39,7 @@ class Segments:
     motion_channels: np.ndarray
     fps: float
     context: "DatasetContext"
+    cache: dict = field(default_factory=dict, repr=False)
 
     @property
     def num(self) -> int:
@@ -61,7 +63,7 @@ class Segments:
     def speed(self) -> np.ndarray:
         """(E, L) speed of the motion channels (norm of the per-frame change times fps);
         the last valid frame's speed and padding are zero."""
-        pos = self.states[:, :, self.motion_channels]
+        pos = self.states[:, :, self.motion_channels].astype(np.float64)
         step = np.zeros(pos.shape[:2])
         if pos.shape[1] > 1:
             step[:, :-1] = np.linalg.norm(np.diff(pos, axis=1), axis=2)
@@ -88,29 +90,35 @@ class DatasetContext:
     median_source_length: float
 
 
-def dataset_context(batch: EpisodeBatch, phase: Phase | None) -> DatasetContext:
-    """The `DatasetContext` of `phase` (None: whole trajectory) over every episode of `batch`."""
+def action_and_gripper_ranges(batch: EpisodeBatch) -> dict:
+    """The parts of `DatasetContext` that do not depend on the segment."""
     if batch.gripper_channel is not None:
         g = batch.states[:, :, batch.gripper_channel]
         lo, hi = float(g.min()), float(g.max())
-        threshold = 0.5 * (lo + hi)
-        # A gripper that never moves is open throughout: put the threshold above it.
-        closed_is_high = bool(np.mean(g[:, 0] > threshold) < 0.5) if hi - lo > 1e-9 else True
-        if hi - lo <= 1e-9:
-            threshold = hi
+        if hi - lo > 1e-9:
+            threshold = 0.5 * (lo + hi)
+            closed_is_high = bool(np.mean(g[:, 0] > threshold) < 0.5)
+        else:  # a gripper that never moves is open throughout: nothing reads as closed
+            threshold, closed_is_high = hi, True
     else:
         threshold, closed_is_high = float("nan"), True
+    return {
+        "gripper_threshold": threshold,
+        "gripper_closed_is_high": closed_is_high,
+        "action_low": batch.actions.min(axis=(0, 1)).astype(np.float64),
+        "action_high": batch.actions.max(axis=(0, 1)).astype(np.float64),
+    }
+
+
+def dataset_context(batch: EpisodeBatch, phase: Phase | None, ranges: dict | None = None) -> DatasetContext:
+    """The `DatasetContext` of `phase` (None: whole trajectory) over every episode of
+    `batch`; pass `ranges` from `action_and_gripper_ranges` to reuse them across phases."""
     if phase is None:
         source = batch.lengths
     else:
         source = batch.bounds[:, phase, 1] - batch.bounds[:, phase, 0]
-    return DatasetContext(
-        gripper_threshold=threshold,
-        gripper_closed_is_high=closed_is_high,
-        action_low=batch.actions.min(axis=(0, 1)).astype(np.float64),
-        action_high=batch.actions.max(axis=(0, 1)).astype(np.float64),
-        median_source_length=float(np.median(source)),
-    )
+    ranges = action_and_gripper_ranges(batch) if ranges is None else ranges
+    return DatasetContext(**ranges, median_source_length=float(np.median(source)))
 
 
 def motion_channels(batch: EpisodeBatch) -> np.ndarray:
@@ -151,12 +159,17 @@ def make_segments(
         source = stop - start
     length = np.maximum(stop - start, 0)
     width = max(int(length.max()) if num else 1, 1)
-    frame = np.arange(width)[None, :]
-    valid = frame < length[:, None]
-    idx = np.where(valid, start[:, None] + frame, 0)
-    ep = np.arange(num)[:, None]
-    states = np.where(valid[..., None], batch.states[rows][ep, idx], 0.0).astype(np.float64)
-    actions = np.where(valid[..., None], batch.actions[rows][ep, idx], 0.0).astype(np.float64)
+    if (start == 0).all() and (length == batch.horizon).all():
+        # The whole trajectory: a view, no copy.
+        states, actions = batch.states[rows], batch.actions[rows]
+    else:
+        frame = np.arange(width)[None, :]
+        valid = frame < length[:, None]
+        idx = np.minimum(start[:, None] + frame, batch.horizon - 1)
+        ep = np.arange(num)[:, None]
+        states, actions = batch.states[rows][ep, idx], batch.actions[rows][ep, idx]
+        states[~valid] = 0.0
+        actions[~valid] = 0.0
     return Segments(
         states=states,
         actions=actions,
@@ -170,26 +183,43 @@ def make_segments(
 
 
 class Metric:
-    """Scores a batch of segments; higher is a better episode.
+    """Scores a batch of segments; higher is a better episode. A segment with no frames
+    scores NaN.
 
-    Subclasses set `name` and implement `score`. Fitted metrics (`fitted = True`) learn
-    from the dataset being curated in `fit`, unsupervised, and must be fitted on the same
-    segments they score; `fit` returns self and what it learns ends in an underscore.
-    A segment with no frames scores NaN.
+    An unfitted metric implements `score(segments)` and needs nothing but the segments
+    (and their dataset-wide `context`), so it can score any chunk of episodes alone.
+
+    A fitted metric (`fitted = True`) learns from the dataset being curated, unsupervised.
+    It implements `describe(segments)`, a fixed-size description of each segment (a row of
+    NaN for an empty one) that can be computed chunk by chunk; `fit(descriptions)`, which
+    learns from every episode's description and returns self (what it learns ends in an
+    underscore); and `score_described(descriptions)`, which scores them all in one call.
     """
 
     name: str = ""
     fitted: bool = False
     needs_gripper: bool = False
 
-    def fit(self, segments: Segments) -> "Metric":
+    def score(self, segments: Segments) -> np.ndarray:
+        if not self.fitted:
+            raise NotImplementedError
+        return self.score_described(self.describe(segments))
+
+    def describe(self, segments: Segments) -> np.ndarray:
+        raise NotImplementedError
+
+    def fit(self, descriptions: np.ndarray) -> "Metric":
         return self
 
-    def score(self, segments: Segments) -> np.ndarray:
+    def score_described(self, descriptions: np.ndarray) -> np.ndarray:
         raise NotImplementedError
 
     def fit_score(self, segments: Segments) -> np.ndarray:
-        return self.fit(segments).score(segments)
+        """Fit on `segments` (when fitted) and score them."""
+        if not self.fitted:
+            return self.score(segments)
+        descriptions = self.describe(segments)
+        return self.fit(descriptions).score_described(descriptions)
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}()"
@@ -197,3 +227,13 @@ class Metric:
 
 def empty_to_nan(scores: np.ndarray, segments: Segments) -> np.ndarray:
     return np.where(segments.length > 0, scores, np.nan)
+
+
+def nan_rows(descriptions: np.ndarray, segments: Segments) -> np.ndarray:
+    """`descriptions` with the rows of empty segments set to NaN."""
+    return np.where((segments.length > 0)[:, None], descriptions, np.nan)
+
+
+def described_rows(descriptions: np.ndarray) -> np.ndarray:
+    """Mask of the rows that describe a non-empty segment."""
+    return np.isfinite(descriptions).all(axis=1)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from sklearn.ensemble import IsolationForest as _SkIsolationForest
 
-from lerobot_phasecure.metrics.base import Metric, Segments, empty_to_nan
+from lerobot_phasecure.metrics.base import Metric, Segments, described_rows
 from lerobot_phasecure.metrics.features import Standardizer, trajectory_features
 
 
@@ -21,14 +21,18 @@ class IsolationForestMetric(Metric):
         self.n_estimators = n_estimators
         self.random_state = random_state
 
-    def fit(self, segments: Segments) -> "IsolationForestMetric":
-        x = trajectory_features(segments)
-        keep = segments.length > 0
-        self.scaler_ = Standardizer().fit(x[keep])
+    def describe(self, segments: Segments) -> np.ndarray:
+        return trajectory_features(segments)
+
+    def fit(self, descriptions: np.ndarray) -> "IsolationForestMetric":
+        x = descriptions[described_rows(descriptions)]
+        self.scaler_ = Standardizer().fit(x)
         self.forest_ = _SkIsolationForest(n_estimators=self.n_estimators, random_state=self.random_state)
-        self.forest_.fit(self.scaler_.transform(x[keep]))
+        self.forest_.fit(self.scaler_.transform(x))
         return self
 
-    def score(self, segments: Segments) -> np.ndarray:
-        x = self.scaler_.transform(trajectory_features(segments))
-        return empty_to_nan(self.forest_.score_samples(x), segments)
+    def score_described(self, descriptions: np.ndarray) -> np.ndarray:
+        ok = described_rows(descriptions)
+        out = np.full(len(descriptions), np.nan)
+        out[ok] = self.forest_.score_samples(self.scaler_.transform(descriptions[ok]))
+        return out

@@ -24,30 +24,39 @@ def _nfft(n: np.ndarray | int) -> np.ndarray:
 
 
 def _arc_length(spectrum: np.ndarray, freqs: np.ndarray, fc: float, amp_th: float) -> np.ndarray:
-    """SPARC of rows of magnitude spectra (G, K) over bin frequencies (K,).
+    """SPARC of rows of magnitude spectra (G, K) over evenly spaced bin frequencies (K,).
 
     Normalise each spectrum by its maximum, keep bins up to `fc`, then the contiguous band
     from the first to the last bin whose magnitude is at least `amp_th`, and return minus
-    the arc length with frequency steps normalised by the band's width.
+    the arc length with frequency steps normalised by the band's width. `spectrum` is
+    overwritten.
     """
-    peak = spectrum.max(axis=1, keepdims=True)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        mag = spectrum / peak
+    peak = spectrum.max(axis=1)
+    moving = np.isfinite(peak) & (peak > 0)
     sel = freqs <= fc
-    mag, f = mag[:, sel], freqs[sel]
+    mag = spectrum if sel.all() else spectrum[:, sel]
+    f = freqs[sel]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mag /= peak[:, None]
     above = mag >= amp_th
     k = mag.shape[1]
-    first = np.argmax(above, axis=1)
-    last = k - 1 - np.argmax(above[:, ::-1], axis=1)
+    first = above.argmax(axis=1)
+    # The last bin above threshold; argmax on a contiguous reversed copy is much faster
+    # than on a reversed view.
+    last = k - 1 - np.ascontiguousarray(above[:, ::-1]).argmax(axis=1)
     width = f[last] - f[first]
-    bins = np.arange(k - 1)[None, :]
-    in_band = (bins >= first[:, None]) & (bins < last[:, None])
+    step = f[1] - f[0] if k > 1 else 0.0
+    # Arc length from bin `first` to bin `last` = difference of a running sum of steps.
+    steps = np.diff(mag, axis=1)
+    np.square(steps, out=steps)
     with np.errstate(invalid="ignore", divide="ignore"):
-        df = np.diff(f)[None, :] / width[:, None]
-        steps = np.sqrt(df**2 + np.diff(mag, axis=1) ** 2)
-    arc = np.where(in_band, steps, 0.0).sum(axis=1)
-    out = -arc
-    out[~np.isfinite(peak[:, 0]) | (peak[:, 0] <= 0)] = np.nan  # no movement: undefined
+        steps += ((step / width) ** 2)[:, None]
+    np.sqrt(steps, out=steps)
+    running = np.concatenate([np.zeros((len(steps), 1)), np.cumsum(steps, axis=1)], axis=1)
+    rows = np.arange(len(mag))
+    arc = running[rows, last] - running[rows, first]
+    out = -np.where(last > first, arc, 0.0)
+    out[~moving] = np.nan  # no movement: undefined
     return out
 
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from lerobot_phasecure.metrics.base import Metric, Segments, empty_to_nan
+from lerobot_phasecure.metrics.base import Metric, Segments, described_rows, nan_rows
 
 POINTS = 32
 
@@ -20,11 +20,12 @@ class TrajectoryAlignment(Metric):
     def __init__(self, points: int = POINTS):
         self.points = points
 
-    def _path(self, segments: Segments) -> np.ndarray:
-        return segments.resampled(segments.states[:, :, segments.motion_channels], self.points)
+    def describe(self, segments: Segments) -> np.ndarray:
+        path = segments.resampled(segments.states[:, :, segments.motion_channels], self.points)
+        return nan_rows(path.reshape(segments.num, -1), segments)
 
-    def fit(self, segments: Segments) -> "TrajectoryAlignment":
-        path = self._path(segments)[segments.length > 0]
+    def fit(self, descriptions: np.ndarray) -> "TrajectoryAlignment":
+        path = descriptions[described_rows(descriptions)].reshape(-1, self.points, descriptions.shape[1] // self.points)
         flat = path.reshape(-1, path.shape[2])
         self.mean_ = flat.mean(axis=0)
         std = flat.std(axis=0)
@@ -32,7 +33,7 @@ class TrajectoryAlignment(Metric):
         self.median_ = np.median((path - self.mean_) / self.scale_, axis=0)
         return self
 
-    def score(self, segments: Segments) -> np.ndarray:
-        z = (self._path(segments) - self.mean_) / self.scale_
-        rms = np.sqrt(((z - self.median_[None]) ** 2).mean(axis=(1, 2)))
-        return empty_to_nan(-rms, segments)
+    def score_described(self, descriptions: np.ndarray) -> np.ndarray:
+        path = descriptions.reshape(len(descriptions), self.points, -1)
+        z = (path - self.mean_) / self.scale_
+        return -np.sqrt(((z - self.median_[None]) ** 2).mean(axis=(1, 2)))
