@@ -23,3 +23,20 @@ def register() -> None:
         from lerobot_phasecure import lerobot_env  # noqa: F401
     except ImportError as e:
         logger.warning("phasecure_libero environment not registered: %s", e)
+    _install_filter()
+
+
+def _install_filter() -> None:
+    """Add `--dataset.filter*` to lerobot-train. On an unsupported LeRobot, a command line
+    that uses the filter stops with the reason (LeRobot only logs plugin import errors, and
+    the user would otherwise see a bare 'unrecognized arguments')."""
+    import sys
+
+    from lerobot_phasecure import filter as dataset_filter
+
+    try:
+        dataset_filter.install()
+    except RuntimeError as err:
+        if any(arg.startswith("--dataset.filter") for arg in sys.argv[1:]):
+            raise SystemExit(f"error: {err}") from None
+        logger.warning("--dataset.filter not available: %s", err)

@@ -1,0 +1,124 @@
+"""`lerobot-train --dataset.filter=...`: real lerobot-train subprocesses on a dataset the
+tests write; which episodes each run trained on and which statistics it normalised with."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from safetensors.numpy import load_file
+
+from lerobot_phasecure import Selection, curate
+from lerobot_phasecure.filter import FilterError, kept_episode_stats
+
+from conftest import clean_indices
+
+LEROBOT_TRAIN = str(Path(sys.executable).parent / "lerobot-train")
+SELECTION = {"PREGRASP": "isolation_forest", "DESCEND": "knn_distance", "LIFT": "gripper_timing",
+             "TRANSPORT": "smoothness"}
+
+
+def train(dataset, out, *args, check=True):
+    env = {**os.environ, "HF_HUB_OFFLINE": "1", "WANDB_MODE": "disabled", "CUDA_VISIBLE_DEVICES": ""}
+    cmd = [LEROBOT_TRAIN, "--dataset.repo_id=local/pick_place", f"--dataset.root={dataset}",
+           "--policy.type=phase_mlp", "--policy.device=cpu", "--policy.push_to_hub=false", "--steps=2",
+           "--batch_size=8", "--num_workers=0", "--wandb.enable=false", "--save_freq=2", f"--output_dir={out}", *args]
+    proc = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=600)
+    if check and proc.returncode != 0:
+        raise AssertionError(f"lerobot-train failed:\n{proc.stdout[-3000:]}\n{proc.stderr[-5000:]}")
+    return proc
+
+
+def trained_on(out: Path) -> tuple[dict, dict]:
+    """The run's saved dataset config and the normaliser statistics it saved."""
+    model = out / "checkpoints" / "last" / "pretrained_model"
+    config = json.loads((model / "train_config.json").read_text())["dataset"]
+    stats = load_file(next(model.glob("policy_preprocessor_step_*_normalizer_processor.safetensors")))
+    return config, stats
+
+
+def assert_stats_over(stats: dict, dataset: Path, episodes: list[int]):
+    expected = kept_episode_stats(dataset, episodes)
+    np.testing.assert_allclose(stats["observation.state.mean"], expected["observation.state"]["mean"], rtol=1e-5)
+    np.testing.assert_allclose(stats["action.std"], expected["action"]["std"], rtol=1e-5)
+
+
+def test_uniform_filter_trains_on_the_clean_episodes_with_their_statistics(contaminated_dataset, tmp_path):
+    out = tmp_path / "uniform"
+    train(contaminated_dataset, out, "--dataset.filter=uniform", "--dataset.filter_metric=gripper_timing",
+          "--dataset.filter_keep=0.25")
+    config, stats = trained_on(out)
+    clean = clean_indices(contaminated_dataset)
+    assert config["episodes"] == config["filter_kept_episodes"] == clean
+    assert config["filter"] == "uniform" and config["filter_keep"] == 0.25
+    assert_stats_over(stats, contaminated_dataset, clean)
+    everything = kept_episode_stats(contaminated_dataset, list(range(24)))
+    assert not np.allclose(stats["observation.state.mean"], everything["observation.state"]["mean"], rtol=1e-5)
+
+
+def test_no_filter_is_stock_lerobot(contaminated_dataset, tmp_path):
+    out = tmp_path / "none"
+    train(contaminated_dataset, out)
+    config, stats = trained_on(out)
+    assert config["filter"] == "none" and config["episodes"] is None and config["filter_kept_episodes"] is None
+    saved = json.loads((contaminated_dataset / "meta" / "stats.json").read_text())
+    np.testing.assert_allclose(stats["observation.state.mean"], saved["observation.state"]["mean"], rtol=1e-5)
+
+
+def test_phase_gated_reads_the_sweep_selection_and_ranks_only_given_episodes(contaminated_dataset, tmp_path):
+    selection = tmp_path / "selection.json"
+    Selection(phase_metrics=SELECTION, phase_success={p: 0.9 for p in SELECTION}, uniform_metric="gripper_timing",
+              threshold=0.6).save(selection)
+    subset = list(range(0, 24, 2))
+    out = tmp_path / "gated"
+    train(contaminated_dataset, out, "--dataset.filter=phase_gated", f"--dataset.filter_phase_metrics={selection}",
+          "--dataset.filter_keep=0.5", f"--dataset.episodes={json.dumps(subset)}")
+    config, stats = trained_on(out)
+    expected = curate(contaminated_dataset, "phase_gated", selection=selection, keep_fraction=0.5, episodes=subset)
+    assert config["filter_source_episodes"] == subset
+    assert config["episodes"] == expected.kept_episodes and len(expected.kept_episodes) == 6
+    assert set(config["episodes"]) <= set(subset)
+    assert_stats_over(stats, contaminated_dataset, expected.kept_episodes)
+
+
+def test_global_filter_and_resume_keeps_the_saved_episodes(contaminated_dataset, tmp_path):
+    out = tmp_path / "global"
+    train(contaminated_dataset, out, "--dataset.filter=global", "--dataset.filter_metric=smoothness")
+    config, _ = trained_on(out)
+    assert config["episodes"] == curate(contaminated_dataset, "global", metric="smoothness").kept_episodes
+    # Resume from a checkpoint whose saved list differs from what ranking would give now:
+    # the run must train on the saved list, not rank again.
+    saved = out / "checkpoints" / "last" / "pretrained_model" / "train_config.json"
+    full = json.loads(saved.read_text())
+    full["dataset"]["filter_kept_episodes"] = [1, 4, 9]
+    saved.write_text(json.dumps(full))
+    train(contaminated_dataset, out, "--resume=true", f"--config_path={saved}", "--steps=4")
+    config, stats = trained_on(out)
+    assert config["episodes"] == [1, 4, 9]
+
+
+def test_bad_filter_options_stop_before_training(contaminated_dataset, tmp_path):
+    out = tmp_path / "bad"
+    proc = train(contaminated_dataset, out, "--dataset.filter=best", check=False)
+    assert proc.returncode != 0 and "Unknown --dataset.filter='best'" in proc.stderr + proc.stdout
+    assert not (out / "checkpoints").exists()
+
+
+@pytest.mark.parametrize(
+    "options, message",
+    [
+        ({"filter": "sharpest"}, "Unknown --dataset.filter='sharpest'. Filters are: none, global, uniform, phase_gated"),
+        ({"filter": "uniform", "filter_metric": "magic"}, "Unknown metric 'magic'"),
+        ({"filter": "phase_gated", "filter_phase_metrics": "/no/such/selection.json"}, "does not exist"),
+        ({"filter": "global", "filter_metric": "smoothness", "filter_keep": 0.01}, "keeps no episode"),
+    ],
+)
+def test_filter_errors_name_the_problem(contaminated_dataset, options, message):
+    from lerobot_phasecure import filter as dataset_filter
+
+    dataset_filter.install()
+    with pytest.raises(FilterError, match=message):
+        dataset_filter.FilteredDatasetConfig(repo_id="local/pick_place", root=str(contaminated_dataset), **options)
