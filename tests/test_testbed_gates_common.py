@@ -1,4 +1,4 @@
-"""The expert's gates for one task, shared by the `test_testbed_gates_<task>.py` files (one
+"""The expert's gates for one task, shared by the `test_testbed_gates_<task>.py` files (no tests of its own) (one
 file per task keeps each file's run time near a minute).
 
 Gates, on the dataset's own demo seeds: clean demonstrations succeed at least 95% of the

@@ -1,7 +1,7 @@
-"""Expert gates on libero_goal_8 in real LIBERO (see testbed_gates.py)."""
+"""Expert gates on libero_goal_8 in real LIBERO (see test_testbed_gates_common.py)."""
 
 import pytest
-from testbed_gates import check_defective_fail, check_phases, clean_success_rate, run_batch
+from test_testbed_gates_common import check_defective_fail, check_phases, clean_success_rate, run_batch
 
 pytestmark = [pytest.mark.libero, pytest.mark.slow]
 TASK = "libero_goal_8"

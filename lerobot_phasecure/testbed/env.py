@@ -117,7 +117,9 @@ class LiberoPickPlaceEnv:
         self._steps = 0
         self._init_rot: np.ndarray | None = None
         self._object_init: np.ndarray | None = None
-        self.sim_time = 0.0  # seconds spent inside the simulator's step, for benchmarks
+        # Seconds spent inside, and calls of, the simulator's step (resets included): for benchmarks.
+        self.sim_time = 0.0
+        self.sim_steps = 0
 
     # -- observations ------------------------------------------------------------------
     def _raw(self, obs: dict) -> RawObservation:
@@ -165,6 +167,7 @@ class LiberoPickPlaceEnv:
         t0 = time.perf_counter()
         obs, _, _, _ = self._env.step(action)
         self.sim_time += time.perf_counter() - t0
+        self.sim_steps += 1
         return obs
 
     def step(self, action: np.ndarray) -> tuple[RawObservation, bool]:

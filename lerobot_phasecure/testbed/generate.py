@@ -49,6 +49,10 @@ class GenerateConfig:
     # Dataset seed: fixes the shuffled order of clean and defective episodes, every reset
     # seed and every defect parameter, so the same command gives the same dataset.
     seed: int = 0
+    # Standard deviation of Gaussian noise added to the executed xyz command (normalised
+    # units, 1 = 5 cm/step) while the expert's noise-free command is recorded (DART-style:
+    # the demonstrations then show corrections from perturbed states). 0 = no noise.
+    action_noise: float = 0.0
     # Simulation worker processes (1 simulates in this process).
     num_workers: int = 2
     # Reset seeds tried per episode before giving up: a clean expert episode that fails,
@@ -99,7 +103,10 @@ def _env_for(task: TaskConfig):
     return _WORKER_ENVS[task.name]
 
 
-def simulate_demo(task: TaskConfig, episode_index: int, defective: bool, defect: str, seed: int, max_attempts: int):
+def simulate_demo(
+    task: TaskConfig, episode_index: int, defective: bool, defect: str, seed: int, max_attempts: int,
+    action_noise: float = 0.0,
+):  # fmt: skip
     """Simulate one demonstration slot; return (Episode, ground-truth dict).
 
     The slot's reset seeds are tried in order until a clean episode succeeds (or a
@@ -119,7 +126,9 @@ def simulate_demo(task: TaskConfig, episode_index: int, defective: bool, defect:
         gt = {"episode_index": episode_index, "defective": defective, "defect": None, "release_fraction": None}
         if defective:
             policy = DefectivePolicy(policy, make_defect(defect, task), np.random.default_rng([seed, episode_index, attempt]))
-        ep = run_episode(env, policy, reset_seed, stop_on_success=False, stop_when_done=True)
+        noise = np.random.default_rng([seed, episode_index, attempt, 1])
+        ep = run_episode(env, policy, reset_seed, stop_on_success=False, stop_when_done=True,
+                         action_noise=action_noise, noise_rng=noise)  # fmt: skip
         finished = bool(getattr(policy, "done", False))
         ok = (not ep.success) if defective else (ep.success_at_end and finished)
         if ok:
@@ -173,11 +182,11 @@ def _episode_file(work: Path, index: int) -> Path:
 
 
 def _job(args) -> int:
-    task, index, defective, defect, seed, max_attempts, work = args
+    task, index, defective, defect, seed, max_attempts, action_noise, work = args
     out = _episode_file(Path(work), index)
     if out.exists():
         return index
-    ep, gt = simulate_demo(task, index, defective, defect, seed, max_attempts)
+    ep, gt = simulate_demo(task, index, defective, defect, seed, max_attempts, action_noise)
     tmp = out.with_suffix(f".tmp{os.getpid()}.npz")
     fps = _env_for(task).fps
     np.savez(tmp, state=ep.state, phase=ep.phase, action=ep.action, fps=fps, ground_truth=json.dumps(gt))
@@ -194,6 +203,7 @@ def _signature(task: TaskConfig, cfg: GenerateConfig) -> dict:
         "defect": cfg.defect,
         "seed": cfg.seed,
         "max_attempts": cfg.max_attempts,
+        "action_noise": cfg.action_noise,
     }
 
 
@@ -217,7 +227,7 @@ def simulate_all(task: TaskConfig, cfg: GenerateConfig, work: Path) -> None:
 
     flags = episode_plan(cfg.num_episodes, cfg.num_defective, cfg.seed)
     jobs = [
-        (task, i, flags[i], cfg.defect, cfg.seed, cfg.max_attempts, str(work))
+        (task, i, flags[i], cfg.defect, cfg.seed, cfg.max_attempts, cfg.action_noise, str(work))
         for i in range(cfg.num_episodes)
         if not _episode_file(work, i).exists()
     ]
@@ -282,6 +292,7 @@ def assemble_dataset(task: TaskConfig, cfg: GenerateConfig, work: Path, root: Pa
         "defect": cfg.defect,
         "seed": cfg.seed,
         "num_defective": cfg.num_defective,
+        "action_noise": cfg.action_noise,
         "episodes": episodes,
     }
     (tmp / GROUND_TRUTH_FILE).write_text(json.dumps(truth, indent=1))

@@ -8,8 +8,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from lerobot_phasecure.testbed.env import LiberoPickPlaceEnv, policy_observation
+from lerobot_phasecure.testbed.env import STATE_INDEX, LiberoPickPlaceEnv, policy_observation
 from lerobot_phasecure.testbed.tracker import PhaseTracker
+
+
+PROGRESS = STATE_INDEX["phase_progress"]
 
 
 @dataclass
@@ -50,6 +53,8 @@ def run_episode(
     stop_on_success: bool = True,
     stop_when_done: bool = False,
     record: bool = True,
+    action_noise: float = 0.0,
+    noise_rng: np.random.Generator | None = None,
 ) -> Episode:
     """Run `policy` from a seeded reset until success, the policy's `done`, or the horizon.
 
@@ -62,6 +67,10 @@ def run_episode(
         stop_on_success: end at the first step where LIBERO reports success.
         stop_when_done: end once `policy.done` is true (the scripted expert's own end).
         record: keep every frame (otherwise only the outcome is returned).
+        action_noise: standard deviation of Gaussian noise added to the executed xyz
+            command (DART-style collection: the policy's own, noise-free action is what is
+            recorded, so a demonstration shows corrections from perturbed states).
+        noise_rng: generator of that noise (required when action_noise > 0).
     """
     horizon = env.task.horizon if horizon is None else horizon
     tracker = PhaseTracker(env.task)
@@ -74,12 +83,17 @@ def run_episode(
     for _ in range(horizon):
         obs = policy_observation(raw, 0, 0.0)
         phase, progress = tracker.update(obs["observation.state"])
-        obs = policy_observation(raw, int(phase), progress)
+        obs["observation.state"][PROGRESS] = progress
+        obs["observation.phase"][0] = int(phase)
         obs["task"] = env.language
         t0 = time.perf_counter()
         action = np.asarray(policy.act(obs), dtype=np.float32).reshape(4)
         policy_seconds += time.perf_counter() - t0
-        raw, ok = env.step(action)
+        executed = action
+        if action_noise > 0:
+            executed = action.copy()
+            executed[:3] = np.clip(executed[:3] + noise_rng.normal(0.0, action_noise, 3), -1.0, 1.0)
+        raw, ok = env.step(executed)
         if record:
             states.append(obs["observation.state"])
             phases.append(int(phase))

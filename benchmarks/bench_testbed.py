@@ -1,0 +1,144 @@
+"""Speed of the LIBERO testbed.
+
+1. Raw simulator steps per second against steps per second inside the evaluator's loop
+   with a policy attached (the scripted expert, and a 2x256 MLP standing in for the
+   trained policy). The evaluator's own overhead (observation building, phase tracking,
+   bookkeeping) is the rollout time not spent in the simulator or the policy.
+2. Parallel evaluation: throughput of N rollouts with 2 warm worker processes against 1,
+   and the one-off start-up (process spawn, imports, environment creation) reported apart.
+3. Demonstration generation: wall time of `phasecure generate` for one task's episodes.
+
+    .venv/bin/python benchmarks/bench_testbed.py                 # everything
+    .venv/bin/python benchmarks/bench_testbed.py --skip-generate # parts 1 and 2 only
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import tempfile
+import time
+
+import numpy as np
+
+
+class MLPPolicy:
+    """Untrained 2x256 tanh MLP on observation.state + phase one-hot: realistic act() cost."""
+
+    def __init__(self):
+        import torch  # noqa: PLC0415
+
+        torch.set_num_threads(1)
+        torch.manual_seed(0)
+        self.torch = torch
+        self.net = torch.nn.Sequential(
+            torch.nn.Linear(14 + 4, 256), torch.nn.ReLU(), torch.nn.Linear(256, 256), torch.nn.ReLU(),
+            torch.nn.Linear(256, 4), torch.nn.Tanh(),
+        )  # fmt: skip
+
+    def reset(self):
+        pass
+
+    def act(self, obs):
+        x = np.concatenate([obs["observation.state"], np.eye(4, dtype=np.float32)[int(obs["observation.phase"][0])]])
+        with self.torch.inference_mode():
+            return self.net(self.torch.from_numpy(x)[None])[0].numpy()
+
+
+def bench_overhead(task_name: str, rollouts: int) -> None:
+    from lerobot_phasecure.testbed.config import load_task  # noqa: PLC0415
+    from lerobot_phasecure.testbed.env import LiberoPickPlaceEnv  # noqa: PLC0415
+    from lerobot_phasecure.testbed.expert import ScriptedExpert  # noqa: PLC0415
+    from lerobot_phasecure.testbed.rollout import run_episode  # noqa: PLC0415
+    from lerobot_phasecure.testbed.seeds import eval_seed  # noqa: PLC0415
+
+    task = load_task(task_name)
+    env = LiberoPickPlaceEnv(task)
+    # Raw: LIBERO's own step with a fixed 7-D action, no wrapper at all.
+    env.reset(eval_seed(99, 0))
+    raw_env = env._env
+    action = np.zeros(7)
+    n_raw = 300
+    t0 = time.perf_counter()
+    for _ in range(n_raw):
+        raw_env.step(action)
+    raw_rate = n_raw / (time.perf_counter() - t0)
+    print(f"[1] {task_name}: raw LIBERO step        {raw_rate:7.1f} steps/s ({1000 / raw_rate:.2f} ms/step, {n_raw} steps)")
+    for label, policy, horizon in (("scripted expert", ScriptedExpert(task), None), ("2x256 MLP", MLPPolicy(), 150)):
+        sim0, steps0, policy_s = env.sim_time, env.sim_steps, 0.0
+        t0 = time.perf_counter()
+        for i in range(rollouts):
+            ep = run_episode(env, policy, eval_seed(99, i), horizon=horizon, record=False)
+            policy_s += ep.policy_seconds
+        wall = time.perf_counter() - t0
+        sim, steps = env.sim_time - sim0, env.sim_steps - steps0
+        rate = steps / wall
+        overhead = (wall - sim - policy_s) / wall
+        print(
+            f"[1] {task_name}: evaluator + {label:15s} {rate:7.1f} steps/s over {steps} steps: "
+            f"simulator {100 * sim / wall:.1f}%, policy {100 * policy_s / wall:.1f}%, "
+            f"evaluator overhead {100 * overhead:.2f}% (vs raw: {100 * (1 - rate / raw_rate):.1f}% slower)"
+        )
+    env.close()
+
+
+def bench_workers(task_name: str, rollouts: int) -> None:
+    """Rollout throughput of 1 and 2 warm workers, and the one-off cost of starting them."""
+    import multiprocessing as mp  # noqa: PLC0415
+
+    from lerobot_phasecure.testbed import evaluate as ev  # noqa: PLC0415
+    from lerobot_phasecure.testbed.config import load_task  # noqa: PLC0415
+    from lerobot_phasecure.testbed.seeds import eval_seed  # noqa: PLC0415
+
+    task = load_task(task_name)
+    jobs = [(i, eval_seed(7, i), None) for i in range(rollouts)]
+    walls = {}
+    for workers in (1, 2):
+        t0 = time.perf_counter()
+        with mp.get_context("spawn").Pool(workers, initializer=ev._init_worker, initargs=(task, ev.expert_factory(task))) as pool:
+            pool.map(ev._rollout, jobs[:workers], chunksize=1)  # warm-up: every worker built
+            startup = time.perf_counter() - t0
+            t1 = time.perf_counter()
+            out = pool.map(ev._rollout, jobs, chunksize=1)
+            walls[workers] = time.perf_counter() - t1
+        steps = sum(o[2] for o in out)
+        print(f"[2] {task_name}: {workers} worker(s): start-up + 1st rollout {startup:5.1f} s; then {rollouts} rollouts "
+              f"in {walls[workers]:5.1f} s = {steps / walls[workers]:6.1f} steps/s, {sum(o[1] for o in out)}/{rollouts} success")  # fmt: skip
+    print(f"[2] speed-up of 2 warm workers over 1: {walls[1] / walls[2]:.2f}x (os.cpu_count()={os.cpu_count()}, "
+          f"load average {os.getloadavg()[0]:.1f})")  # fmt: skip
+
+
+def bench_generate(task_name: str, episodes: int, defective: int) -> None:
+    from lerobot_phasecure.testbed.generate import GenerateConfig, generate  # noqa: PLC0415
+
+    out = tempfile.mkdtemp(prefix="phasecure_bench_gen_")
+    try:
+        t0 = time.perf_counter()
+        generate(GenerateConfig(tasks=[task_name], output_dir=out, num_episodes=episodes, num_defective=defective,
+                                num_workers=2, progress=False))  # fmt: skip
+        wall = time.perf_counter() - t0
+        print(f"[3] generate {task_name}: {episodes} episodes ({defective} defective), 2 workers: {wall:.1f} s wall "
+              f"({wall / episodes:.2f} s/episode)")  # fmt: skip
+    finally:
+        shutil.rmtree(out, ignore_errors=True)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--task", default="libero_object_0")
+    parser.add_argument("--rollouts", type=int, default=6, help="rollouts per overhead measurement")
+    parser.add_argument("--worker-rollouts", type=int, default=8, help="rollouts per worker-count measurement")
+    parser.add_argument("--episodes", type=int, default=80)
+    parser.add_argument("--defective", type=int, default=64)
+    parser.add_argument("--skip-generate", action="store_true")
+    args = parser.parse_args()
+    os.environ.setdefault("HF_HUB_OFFLINE", "1")
+    bench_overhead(args.task, args.rollouts)
+    bench_workers(args.task, args.worker_rollouts)
+    if not args.skip_generate:
+        bench_generate(args.task, args.episodes, args.defective)
+
+
+if __name__ == "__main__":
+    main()
