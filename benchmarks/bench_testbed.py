@@ -64,7 +64,7 @@ def bench_overhead(task_name: str, rollouts: int) -> None:
     for _ in range(n_raw):
         raw_env.step(action)
     raw_rate = n_raw / (time.perf_counter() - t0)
-    print(f"[1] {task_name}: raw LIBERO step        {raw_rate:7.1f} steps/s ({1000 / raw_rate:.2f} ms/step, {n_raw} steps)")
+    print(f"[1] {task_name}: raw LIBERO step, arm idle {raw_rate:7.1f} steps/s ({1000 / raw_rate:.2f} ms/step, {n_raw} steps)")
     for label, policy, horizon in (("scripted expert", ScriptedExpert(task), None), ("2x256 MLP", MLPPolicy(), 150)):
         sim0, steps0, policy_s = env.sim_time, env.sim_steps, 0.0
         t0 = time.perf_counter()
@@ -75,10 +75,12 @@ def bench_overhead(task_name: str, rollouts: int) -> None:
         sim, steps = env.sim_time - sim0, env.sim_steps - steps0
         rate = steps / wall
         overhead = (wall - sim - policy_s) / wall
+        # Contact-rich manipulation steps cost more than the idle steps above, so the
+        # like-for-like raw figure is the simulator's own rate inside the same rollouts.
         print(
-            f"[1] {task_name}: evaluator + {label:15s} {rate:7.1f} steps/s over {steps} steps: "
-            f"simulator {100 * sim / wall:.1f}%, policy {100 * policy_s / wall:.1f}%, "
-            f"evaluator overhead {100 * overhead:.2f}% (vs raw: {100 * (1 - rate / raw_rate):.1f}% slower)"
+            f"[1] {task_name}: evaluator + {label:15s} {rate:7.1f} steps/s over {steps} steps; simulator alone in "
+            f"these rollouts {steps / sim:7.1f} steps/s; time: simulator {100 * sim / wall:.1f}%, "
+            f"policy {100 * policy_s / wall:.1f}%, evaluator overhead {100 * overhead:.2f}%"
         )
     env.close()
 
