@@ -46,30 +46,32 @@ def synthetic_batch(num: int, seed: int = 0) -> EpisodeBatch:
     )
 
 
-def run_suite(batch: EpisodeBatch) -> float:
+def timed(fn, *args) -> tuple[float, float]:
+    """(wall seconds, CPU seconds of this process) of fn(*args). CPU time is the fairer
+    figure when other jobs share the machine."""
+    wall, cpu = time.perf_counter(), time.process_time()
+    fn(*args)
+    return time.perf_counter() - wall, time.process_time() - cpu
+
+
+def run_suite(batch: EpisodeBatch) -> None:
     """Every metric as global and as uniform, and one phase-gated selection."""
-    start = time.perf_counter()
     for metric in METRIC_NAMES:
         curate(batch, "global", metric=metric)
         curate(batch, "uniform", metric=metric)
     curate(batch, "phase_gated", phase_metrics={"PREGRASP": "isolation_forest", "DESCEND": "knn_distance",
                                                 "LIFT": "gripper_timing", "TRANSPORT": "smoothness"})
-    return time.perf_counter() - start
 
 
-def run_cached_suite(batch: EpisodeBatch) -> float:
+def score_all(batch: EpisodeBatch) -> None:
     """Every metric on every segment (`curate(score_all=True)`, as `phasecure score`
     does), on a fresh copy of the batch so that nothing is cached."""
-    fresh = batch.subset(np.arange(batch.num_episodes))
-    start = time.perf_counter()
-    curate(fresh, "global", metric="gripper_timing", score_all=True)
-    return time.perf_counter() - start
+    curate(batch.subset(np.arange(batch.num_episodes)), "global", metric="gripper_timing", score_all=True)
 
 
-def per_episode_baseline(batch: EpisodeBatch) -> float:
+def per_episode_baseline(batch: EpisodeBatch) -> None:
     """A straightforward implementation: every metric scores one episode at a time (the
     fitted ones fitted on all, then queried per episode)."""
-    start = time.perf_counter()
     for phase in (None, *Phase):
         segs = make_segments(batch, phase)
         for name in METRIC_NAMES:
@@ -83,7 +85,6 @@ def per_episode_baseline(batch: EpisodeBatch) -> float:
                     sparc(one.speed()[0, :n], batch.fps)
                 else:
                     metric.score(one)
-    return time.perf_counter() - start
 
 
 def streaming_peak(batch: EpisodeBatch) -> float:
@@ -102,17 +103,18 @@ def main() -> None:
     args = parser.parse_args()
     print(f"cores available: {len(os.sched_getaffinity(0))}, load average at start: {os.getloadavg()[0]:.1f}")
     batch = synthetic_batch(args.episodes)
-    suite = run_suite(batch)
-    cached = run_cached_suite(batch)
-    print(f"suite (7 metrics x global+uniform, + phase_gated), {args.episodes} episodes: {suite:.2f} s "
-          f"({args.episodes / suite:,.0f} episodes/s)")
-    print(f"every metric on every segment once (score_all), {args.episodes} episodes: {cached:.2f} s")
+    wall, cpu = timed(run_suite, batch)
+    print(f"suite (7 metrics x global+uniform, + phase_gated), {args.episodes} episodes: {wall:.2f} s wall, "
+          f"{cpu:.2f} s CPU ({args.episodes / wall:,.0f} episodes/s)")
+    wall, cpu = timed(score_all, batch)
+    print(f"every metric on every segment (score_all), {args.episodes} episodes: {wall:.2f} s wall, {cpu:.2f} s CPU")
 
     small = batch.subset(np.arange(args.baseline_episodes))
-    naive = per_episode_baseline(small)
-    ours = run_cached_suite(small)
-    print(f"per-episode baseline, every metric on every segment, {args.baseline_episodes} episodes: {naive:.2f} s; "
-          f"batched: {ours:.2f} s; speed-up x{naive / ours:.1f}")
+    naive_wall, naive_cpu = timed(per_episode_baseline, small)
+    ours_wall, ours_cpu = timed(score_all, small)
+    print(f"per-episode baseline, every metric on every segment, {args.baseline_episodes} episodes: "
+          f"{naive_wall:.2f} s wall ({naive_cpu:.2f} s CPU); batched: {ours_wall:.2f} s wall ({ours_cpu:.2f} s CPU); "
+          f"speed-up x{naive_cpu / ours_cpu:.1f} in CPU time")
 
     small_peak = streaming_peak(batch.subset(np.arange(args.episodes // 10)))
     big_peak = streaming_peak(batch)

@@ -29,6 +29,7 @@ from lerobot_phasecure.metrics import (
 )
 from lerobot_phasecure.phases import Phase
 from lerobot_phasecure.strategies import (
+    CurationConfigError,
     Plan,
     Selection,
     aggregate_ranks,
@@ -134,6 +135,8 @@ def curate(
     phase_success: dict[str, float] | None = None,
     aggregate: str = "mean",
     keep_fraction: float = 0.75,
+    keep: int | None = None,
+    phase: str | None = None,
     state_key: str = DEFAULT_STATE_KEY,
     action_key: str = DEFAULT_ACTION_KEY,
     phase_key: str | None = DEFAULT_PHASE_KEY,
@@ -159,6 +162,8 @@ def curate(
             `metric` instead of their selected metric.
         aggregate: how per-phase ranks combine: ``mean`` or ``worst_phase``.
         keep_fraction: fraction of episodes kept, in (0, 1]; the count is rounded down.
+        keep: keep exactly this many episodes instead of a fraction.
+        phase: with ``global``, score this phase alone instead of the whole trajectory.
         state_key, action_key, phase_key, gripper_channel, truncate, episodes: how to read
             the dataset (see `load_episodes`).
         score_all: also score every metric on every segment, for the scores table.
@@ -187,7 +192,10 @@ def curate(
         threshold=threshold,
         phase_success=phase_success,
         aggregate=aggregate,
+        phase=phase,
     )
+    if keep is not None and (int(keep) != keep or keep < 1):
+        raise CurationConfigError(f"keep must be a positive number of episodes, got {keep}.")
 
     if isinstance(dataset, EpisodeBatch):
         batch = dataset
@@ -201,7 +209,9 @@ def curate(
             truncate=truncate,
             episodes=episodes,
         )
-    count = keep_count(batch.num_episodes, keep_fraction)
+    count = keep_count(batch.num_episodes, keep_fraction) if keep is None else int(keep)
+    if count > batch.num_episodes:
+        raise CurationConfigError(f"keep={count} is more than the {batch.num_episodes} episodes to rank.")
     if any(get_metric(m).needs_gripper for _, m in plan.assignments) and batch.gripper_channel is None:
         from lerobot_phasecure.episodes import DatasetError
 
@@ -239,8 +249,9 @@ def curate(
         "phase_metrics": {segment_name(p): m for p, m in plan.assignments} if strategy == "phase_gated" else None,
         "threshold": threshold,
         "phase_success": phase_success,
-        "keep_fraction": keep_fraction,
+        "keep_fraction": keep_fraction if keep is None else None,
         "keep_count": count,
+        "phase": phase,
         "num_episodes": batch.num_episodes,
         "truncate": batch.horizon,
         "phase_source": batch.phase_source,

@@ -3,7 +3,8 @@
 A strategy is a plan (`Plan`) of (segment, metric) pairs plus an aggregation. It knows
 nothing about files or simulators: it takes score arrays and returns an aggregate.
 
-- ``global``: one metric over the whole truncated trajectory.
+- ``global``: one metric over the whole truncated trajectory (or over one phase alone,
+  as the experiments' per-phase sweep does).
 - ``uniform``: one metric in every phase; per-phase ranks averaged.
 - ``phase_gated``: a metric per phase; per-phase ranks averaged.
 - ``phase_gated`` with a confidence threshold: a phase whose sweep success is below the
@@ -151,6 +152,7 @@ def make_plan(
     threshold: float | None = None,
     phase_success: dict | None = None,
     aggregate: str = "mean",
+    phase: str | None = None,
 ) -> Plan:
     """Validate a strategy's settings and return its `Plan`.
 
@@ -161,8 +163,14 @@ def make_plan(
         raise CurationConfigError(f"Unknown strategy {strategy!r}. Strategies are: {', '.join(STRATEGIES)}.")
     if aggregate not in AGGREGATES:
         raise CurationConfigError(f"Unknown aggregate {aggregate!r}. Aggregates are: {', '.join(AGGREGATES)}.")
+    if phase is not None and strategy != "global":
+        raise CurationConfigError(f"phase= scores one phase alone and goes with strategy=global, not {strategy}.")
     if strategy == "global":
-        return Plan(strategy, [(None, check_metric(metric, "metric (for strategy=global)"))], aggregate)
+        try:
+            segment = None if phase is None else parse_phase(phase)
+        except ValueError as err:
+            raise CurationConfigError(str(err)) from None
+        return Plan(strategy, [(segment, check_metric(metric, "metric (for strategy=global)"))], aggregate)
     if strategy == "uniform":
         name = check_metric(metric, "metric (for strategy=uniform)")
         return Plan(strategy, [(p, name) for p in Phase], aggregate)

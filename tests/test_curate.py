@@ -127,3 +127,14 @@ def test_bad_settings_are_refused_before_reading_the_dataset(tmp_path, kwargs, m
 def test_a_fraction_that_keeps_nothing_is_refused(batch):
     with pytest.raises(CurationConfigError, match="keeps no episode. Use keep_fraction >= 0.04167"):
         curate(batch, "global", metric="smoothness", keep_fraction=0.01)
+
+
+def test_global_on_one_phase_scores_that_phase_alone(batch):
+    result = curate(batch, "global", metric="gripper_timing", phase="LIFT", keep=6)
+    assert result.settings["assignments"] == {"LIFT": "gripper_timing"}
+    assert len(result.kept_episodes) == 6
+    np.testing.assert_allclose(result.scores["aggregate"], result.scores["rank.LIFT.gripper_timing"])
+    with pytest.raises(CurationConfigError, match="goes with strategy=global"):
+        curate(batch, "uniform", metric="gripper_timing", phase="LIFT")
+    with pytest.raises(CurationConfigError, match="keep=99 is more than the 24 episodes"):
+        curate(batch, "global", metric="gripper_timing", keep=99)

@@ -34,5 +34,6 @@ class IsolationForestMetric(Metric):
     def score_described(self, descriptions: np.ndarray) -> np.ndarray:
         ok = described_rows(descriptions)
         out = np.full(len(descriptions), np.nan)
-        out[ok] = self.forest_.score_samples(self.scaler_.transform(descriptions[ok]))
+        if ok.any():
+            out[ok] = self.forest_.score_samples(self.scaler_.transform(descriptions[ok]))
         return out

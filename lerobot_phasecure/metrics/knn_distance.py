@@ -34,7 +34,8 @@ class KNNDistance(Metric):
         self.scaler_ = Standardizer().fit(z)
         z = self.scaler_.transform(z)
         n_comp = int(min(self.components, z.shape[1], max(z.shape[0] - 1, 1)))
-        self.pca_ = PCA(n_components=n_comp, random_state=self.random_state).fit(z)
+        # The covariance solver is exact and, for many more episodes than features, fastest.
+        self.pca_ = PCA(n_components=n_comp, svd_solver="covariance_eigh").fit(z)
         train = self.pca_.transform(z)
         self.k_ = int(min(self.k, max(len(train) - 1, 1)))
         self.index_ = NearestNeighbors(n_neighbors=self.k_ + 1).fit(train)
@@ -43,7 +44,8 @@ class KNNDistance(Metric):
     def score_described(self, descriptions: np.ndarray) -> np.ndarray:
         ok = described_rows(descriptions)
         out = np.full(len(descriptions), np.nan)
-        z = self.pca_.transform(self.scaler_.transform(descriptions[ok]))
-        dist, _ = self.index_.kneighbors(z)
-        out[ok] = -dist[:, 1:].mean(axis=1)
+        if ok.any():
+            z = self.pca_.transform(self.scaler_.transform(descriptions[ok]))
+            dist, _ = self.index_.kneighbors(z)
+            out[ok] = -dist[:, 1:].mean(axis=1)
         return out
