@@ -16,6 +16,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "curate": ("lerobot_phasecure.scripts.curate:main", "write a curated copy of a LeRobotDataset"),
     "report": ("lerobot_phasecure.scripts.report:main", "write an HTML report of a scores table"),
     "train": ("lerobot_phasecure.training:main", "train the phase_mlp policy on a dataset (or its kept episodes)"),
+    "reproduce": ("lerobot_phasecure.scripts.reproduce:main", "run or resume an experiment and write its tables"),
     "demo": ("lerobot_phasecure.scripts.demo:main", "the main job on its embedded default"),
     "generate": ("lerobot_phasecure.testbed.generate:main", "write contaminated LIBERO demonstration datasets"),
     "eval": ("lerobot_phasecure.testbed.evaluate:main", "closed-loop success rate of a saved policy in LIBERO"),

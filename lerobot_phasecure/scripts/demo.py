@@ -1,61 +1,50 @@
-"""`phasecure demo`: the main job on its embedded default.
+"""`phasecure demo`: the main job on its embedded default, a short real LIBERO run.
 
-Builds a contaminated pick-and-place dataset (16 clean, 64 early-release episodes), scores
-it, curates it with the uniform gripper-timing strategy and with phase-gating, and prints
-how many defective episodes each keeps. Everything is written under `output_dir`.
+1. Generates a small contaminated dataset on `libero_object` task 0 (scripted expert in
+   MuJoCo; most episodes carry the early-release defect).
+2. Scores every episode with every metric in every phase and writes the scores table and
+   an HTML report (with detection AUROC against the ground truth).
+3. Writes the uniform gripper-timing curated copy as a new LeRobotDataset.
+4. Runs the `demo` experiment: oracle, global, uniform and contaminated, each trained
+   with the phase-conditioned MLP and evaluated closed-loop in LIBERO.
+
+Everything goes under `output_dir`; the tables are printed at the end.
 """
 
-
-import json
 import logging
 from dataclasses import dataclass
 from pathlib import Path
 
 import draccus
 
-from lerobot_phasecure.configs import CurateConfig, CurationSettings, DatasetSource
-from lerobot_phasecure.curation import curate
-from lerobot_phasecure.diagnostics import curation_diagnostics, load_ground_truth
-
 
 @dataclass
 class DemoConfig:
-    # Where the demo writes its dataset, scores and curated copy.
+    # Experiment configuration to run (a path or a name in configs/experiments/).
+    config: str = "demo"
+    # Where the demo writes its datasets, scores, curated copy, checkpoints and tables.
     output_dir: str = "outputs/demo"
-    # Episodes in the contaminated dataset, and how many of them are defective.
-    episodes: int = 80
-    defective: int = 64
-    # Seed of the generated dataset.
-    seed: int = 0
+    # Parallel worker processes.
+    workers: int = 2
 
 
 @draccus.wrap()
 def main(cfg: DemoConfig) -> None:
     logging.basicConfig(level=logging.WARNING)
+    from lerobot_phasecure.configs import CurateConfig, CurationSettings, DatasetSource, ScoreConfig
+    from lerobot_phasecure.experiments.cells import dataset_dir
+    from lerobot_phasecure.experiments.config import load_experiment
+    from lerobot_phasecure.experiments.runner import ensure_datasets, run_experiment
     from lerobot_phasecure.scripts import curate as curate_script
-    from lerobot_phasecure.synthetic import make_episodes, write_dataset
+    from lerobot_phasecure.scripts import score as score_script
 
     out = Path(cfg.output_dir)
-    source = out / "source"
-    if not (source / "meta" / "info.json").is_file():
-        print(f"Writing a contaminated dataset ({cfg.defective} of {cfg.episodes} defective) to {source}")
-        write_dataset(make_episodes(cfg.episodes, num_defective=cfg.defective, seed=cfg.seed), source)
-    truth = load_ground_truth(source)
-    summary = {}
-    for name, settings in {
-        "global/gripper_timing": CurationSettings(strategy="global", metric="gripper_timing"),
-        "uniform/gripper_timing": CurationSettings(strategy="uniform", metric="gripper_timing"),
-        "phase_gated": CurationSettings(
-            strategy="phase_gated",
-            phase_metrics={"PREGRASP": "isolation_forest", "DESCEND": "knn_distance",
-                           "LIFT": "gripper_timing", "TRANSPORT": "smoothness"},
-        ),
-    }.items():
-        result = curate(source, **settings.curate_kwargs())
-        diag = curation_diagnostics(result.scores, truth)
-        summary[name] = {k: diag[k] for k in ("num_kept", "defective_kept", "clean_kept", "auroc")}
-    curated = out / "curated_uniform_gripper_timing"
-    curate_script.run(CurateConfig(dataset=DatasetSource(root=str(source)), output_root=str(curated), overwrite=True,
-                                   curation=CurationSettings(strategy="uniform", metric="gripper_timing")))
-    print(json.dumps(summary, indent=2))
-    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    experiment = load_experiment(cfg.config)
+    experiment.data_dir = str(out / "datasets")
+    ensure_datasets(experiment, cfg.workers)
+    source = dataset_dir(experiment) / experiment.tasks[0]
+    score_script.run(ScoreConfig(dataset=DatasetSource(root=str(source)), output=str(out / "scores")))
+    curate_script.run(CurateConfig(dataset=DatasetSource(root=str(source)), output_root=str(out / "curated"),
+                                   overwrite=True, curation=CurationSettings(strategy="uniform", metric="gripper_timing")))
+    run_experiment(experiment, out / "results", workers=cfg.workers, work_dir=out / "work")
+    print((out / "results" / experiment.name / "README.md").read_text())

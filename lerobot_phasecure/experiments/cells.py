@@ -1,0 +1,184 @@
+"""Cells: the experiment's units of work. A cell is one (task, condition, seed), or one
+(task, phase, metric) of the sweep: curate, train, evaluate, record. Its key hashes every
+input that can change its result, so a changed configuration re-runs only the cells it
+touches, and a result is written atomically when the cell finishes."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+from lerobot_phasecure.experiments.config import ExperimentConfig
+
+RESULT_VERSION = 1  # bump when the meaning of a result changes
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One unit of work.
+
+    Attributes:
+        task: task config name.
+        condition: one of the experiment's conditions, "sweep", or "global:<metric>" for a
+            candidate metric run as a global strategy.
+        seed: training seed.
+        phase / metric: the sweep's phase and metric (sweep cells only).
+    """
+
+    task: str
+    condition: str
+    seed: int
+    phase: str | None = None
+    metric: str | None = None
+
+    @property
+    def label(self) -> str:
+        parts = [self.condition.replace(":", "-")]
+        if self.phase:
+            parts.append(self.phase)
+        if self.metric and self.condition == "sweep":
+            parts.append(self.metric)
+        return "__".join([*parts, f"s{self.seed}"])
+
+
+def dataset_dir(cfg: ExperimentConfig) -> Path:
+    """Where the experiment's datasets live; the folder name carries every generation
+    parameter, so a changed parameter generates a new dataset instead of reusing one."""
+    name = f"{cfg.defect}-n{cfg.num_episodes}-c{cfg.num_clean}-seed{cfg.dataset_seed}-noise{cfg.action_noise:g}"
+    return Path(cfg.data_dir) / name
+
+
+def curation_spec(cell: Cell, cfg: ExperimentConfig, selection: dict | None) -> dict:
+    """The curate() arguments of a cell, or {"episodes": "clean"|"all"}."""
+    if cell.condition == "oracle":
+        return {"episodes": "clean"}
+    if cell.condition == "contaminated":
+        return {"episodes": "all"}
+    if cell.condition == "sweep":
+        return {"strategy": "global", "metric": cell.metric, "phase": cell.phase}
+    if cell.condition == "global":
+        return {"strategy": "global", "metric": cfg.global_metric.metric}
+    if cell.condition.startswith("global:"):
+        return {"strategy": "global", "metric": cell.condition.split(":", 1)[1]}
+    if cell.condition == "uniform":
+        return {"strategy": "uniform", "metric": cfg.uniform_metric.metric}
+    if selection is None:
+        raise ValueError(f"{cell.label} needs the sweep's selection of task {cell.task}.")
+    spec = {"strategy": "phase_gated", "phase_metrics": selection["phase_metrics"]}
+    if cell.condition == "phase_gated_threshold":
+        spec.update(threshold=cfg.threshold, phase_success=selection["phase_success"], metric=cfg.uniform_metric.metric)
+    if cell.condition == "worst_phase":
+        spec["aggregate"] = "worst_phase"
+    return spec
+
+
+def cell_payload(cell: Cell, cfg: ExperimentConfig, selection: dict | None) -> dict:
+    """Everything a worker needs to run `cell`, and nothing else (it is also what the key
+    hashes)."""
+    from lerobot_phasecure.testbed.config import load_task, task_to_dict
+
+    return {
+        "version": RESULT_VERSION,
+        "cell": asdict(cell),
+        "task_config": task_to_dict(load_task(cell.task)),
+        "dataset": {
+            "root": str(dataset_dir(cfg) / cell.task),
+            "num_episodes": cfg.num_episodes,
+            "num_clean": cfg.num_clean,
+            "defect": cfg.defect,
+            "seed": cfg.dataset_seed,
+            "action_noise": cfg.action_noise,
+        },
+        "curation": curation_spec(cell, cfg, selection),
+        "keep": cfg.keep,
+        "training": {"seed": cell.seed, "epochs": cfg.epochs, "batch_size": cfg.batch_size},
+        "evaluation": {
+            "rollouts": (cfg.sweep_rollouts or cfg.rollouts) if cell.condition == "sweep" else cfg.rollouts,
+            "seed": cell.seed,
+        },
+    }
+
+
+def cell_key(payload: dict) -> str:
+    return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def run_cell(payload: dict, work_dir: str) -> dict:
+    """Run one cell: choose the episodes, train the policy, evaluate it closed-loop.
+
+    Returns the result record (JSON-serialisable). Runs in a worker process.
+    """
+    import numpy as np
+
+    from lerobot_phasecure.curation import curate
+    from lerobot_phasecure.diagnostics import detection_auroc, load_ground_truth
+    from lerobot_phasecure.testbed.evaluate import checkpoint_factory, evaluate
+    from lerobot_phasecure.training import train_policy
+
+    t0 = time.perf_counter()
+    root = Path(payload["dataset"]["root"])
+    truth = load_ground_truth(root)
+    spec = dict(payload["curation"])
+    auroc = None
+    if spec.get("episodes") == "clean":
+        kept = sorted(int(e) for e in truth.index[~truth["defective"].astype(bool)])
+    elif spec.get("episodes") == "all":
+        kept = sorted(int(e) for e in truth.index)
+    else:
+        result = curate(root, keep=payload["keep"], **spec)
+        kept = result.kept_episodes
+        defective = truth.loc[result.scores["episode_index"], "defective"].to_numpy(dtype=bool)
+        auroc = detection_auroc(result.scores["aggregate"].to_numpy(), defective)
+    t_curate = time.perf_counter() - t0
+    defective_kept = int(truth.loc[kept, "defective"].astype(bool).sum())
+
+    key = cell_key(payload)
+    ckpt_dir = Path(work_dir) / "checkpoints" / payload["cell"]["task"] / key
+    t1 = time.perf_counter()
+    checkpoint = train_policy(
+        root,
+        kept,
+        seed=payload["training"]["seed"],
+        output_dir=ckpt_dir,
+        epochs=payload["training"]["epochs"],
+        batch_size=payload["training"]["batch_size"],
+        num_threads=1,
+    )
+    t_train = time.perf_counter() - t1
+    t2 = time.perf_counter()
+    outcome = evaluate(
+        payload["cell"]["task"],
+        checkpoint_factory(str(checkpoint)),
+        payload["evaluation"]["rollouts"],
+        seed=payload["evaluation"]["seed"],
+        num_workers=1,
+    )
+    t_eval = time.perf_counter() - t2
+    return {
+        "key": key,
+        **payload["cell"],
+        "success_rate": outcome.rate,
+        "successes": outcome.successes,
+        "rollouts": outcome.n,
+        "ci_low": outcome.ci_low,
+        "ci_high": outcome.ci_high,
+        "kept_episodes": kept,
+        "num_kept": len(kept),
+        "defective_kept": defective_kept,
+        "auroc": None if auroc is None or np.isnan(auroc) else float(auroc),
+        "curation": spec,
+        "timing": {
+            "curate_s": t_curate,
+            "train_s": t_train,
+            "eval_s": t_eval,
+            "sim_s": outcome.sim_seconds,
+            "policy_s": outcome.policy_seconds,
+            "env_steps": outcome.steps,
+            "total_s": time.perf_counter() - t0,
+        },
+        "checkpoint": str(checkpoint),
+        "payload": payload,
+    }

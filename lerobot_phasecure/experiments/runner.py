@@ -1,0 +1,177 @@
+"""Run an experiment: datasets, the per-phase sweep, the selection, every condition, the
+tables. Finished cells are skipped, so a killed run resumes where it stopped."""
+
+from __future__ import annotations
+
+import json
+import logging
+import time
+from collections.abc import Callable, Iterable
+from pathlib import Path
+
+from tqdm.auto import tqdm
+
+from lerobot_phasecure.experiments.cells import Cell, cell_key, cell_payload, dataset_dir, run_cell
+from lerobot_phasecure.experiments.config import ExperimentConfig
+from lerobot_phasecure.io import atomic_write_text
+from lerobot_phasecure.phases import PHASE_NAMES
+from lerobot_phasecure.strategies import Selection
+
+SELECTION_DEPENDENT = ("phase_gated", "phase_gated_threshold", "worst_phase")
+log = logging.getLogger(__name__)
+
+
+def cell_path(results: Path, cell: Cell) -> Path:
+    return results / "cells" / cell.task / f"{cell.label}.json"
+
+
+def sweep_cells(cfg: ExperimentConfig, task: str) -> list[Cell]:
+    return [Cell(task, "sweep", cfg.sweep_seed, phase, metric) for phase in PHASE_NAMES for metric in cfg.candidates]
+
+
+def condition_cells(cfg: ExperimentConfig, task: str, dependent: bool) -> list[Cell]:
+    cells = []
+    for condition in cfg.conditions:
+        if (condition in SELECTION_DEPENDENT) != dependent:
+            continue
+        for seed in cfg.seeds:
+            if condition == "global_candidates":
+                cells += [Cell(task, f"global:{m}", seed) for m in cfg.candidates]
+            else:
+                cells.append(Cell(task, condition, seed))
+    return cells
+
+
+def load_result(path: Path, key: str) -> dict | None:
+    """A finished cell's result, or None if absent or made from other inputs."""
+    if not path.is_file():
+        return None
+    try:
+        result = json.loads(path.read_text())
+    except json.JSONDecodeError:
+        return None
+    return result if result.get("key") == key else None
+
+
+class LocalExecutor:
+    """Worker processes on this machine (spawned: MuJoCo state must not be forked)."""
+
+    def __init__(self, workers: int):
+        self.workers = workers
+
+    def map(self, fn: Callable, jobs: list[tuple]) -> Iterable:
+        if self.workers <= 1:
+            for job in jobs:
+                yield fn(*job)
+            return
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor, as_completed
+
+        with ProcessPoolExecutor(self.workers, mp_context=mp.get_context("spawn")) as pool:
+            futures = [pool.submit(fn, *job) for job in jobs]
+            for future in as_completed(futures):
+                yield future.result()
+
+
+class RayExecutor:
+    """Cells as Ray tasks on an existing cluster (`address`), or a local Ray instance."""
+
+    def __init__(self, address: str | None, workers: int):
+        import ray
+
+        if not ray.is_initialized():
+            ray.init(address=address, num_cpus=None if address else workers, log_to_driver=False,
+                     include_dashboard=False)
+        self.ray = ray
+
+    def map(self, fn: Callable, jobs: list[tuple]) -> Iterable:
+        remote = self.ray.remote(num_cpus=1)(fn)
+        pending = [remote.remote(*job) for job in jobs]
+        while pending:
+            done, pending = self.ray.wait(pending, num_returns=1)
+            yield self.ray.get(done[0])
+
+
+def _run_and_store(payload: dict, work_dir: str, path: str) -> dict:
+    result = run_cell(payload, work_dir)
+    atomic_write_text(Path(path), json.dumps(result, indent=1) + "\n")
+    return result
+
+
+def run_cells(cells: list[Cell], cfg: ExperimentConfig, results: Path, work_dir: Path, executor,
+              selections: dict[str, dict], progress: bool = True) -> dict[Cell, dict]:
+    """Run the cells not already finished with the same key; return every cell's result."""
+    out: dict[Cell, dict] = {}
+    jobs, waiting = [], {}
+    for cell in cells:
+        payload = cell_payload(cell, cfg, selections.get(cell.task))
+        key = cell_key(payload)
+        path = cell_path(results, cell)
+        done = load_result(path, key)
+        if done is not None:
+            out[cell] = done
+            continue
+        jobs.append((payload, str(work_dir), str(path)))
+        waiting[key] = cell
+    bar = tqdm(total=len(cells), initial=len(out), desc="cells", unit="cell", disable=not progress)
+    for result in executor.map(_run_and_store, jobs):
+        out[waiting[result["key"]]] = result
+        bar.update()
+        bar.set_postfix_str(f"{result['task']} {result['condition']} s{result['seed']}: {result['success_rate']:.2f}")
+    bar.close()
+    return out
+
+
+def select_metrics(cfg: ExperimentConfig, task: str, sweep: dict[Cell, dict]) -> dict:
+    """The sweep's best metric per phase (ties: the earlier candidate) and its success."""
+    phase_metrics, phase_success, table = {}, {}, {}
+    for phase in PHASE_NAMES:
+        rows = [(c.metric, sweep[c]["success_rate"]) for c in sweep if c.task == task and c.phase == phase]
+        order = {m: i for i, m in enumerate(cfg.candidates)}
+        rows.sort(key=lambda r: (-r[1], order[r[0]]))
+        phase_metrics[phase], phase_success[phase] = rows[0]
+        table[phase] = dict(rows)
+    return {"phase_metrics": phase_metrics, "phase_success": phase_success, "sweep_success": table}
+
+
+def ensure_datasets(cfg: ExperimentConfig, workers: int) -> None:
+    from lerobot_phasecure.testbed.generate import GenerateConfig, generate
+
+    generate(GenerateConfig(tasks=list(cfg.tasks), output_dir=str(dataset_dir(cfg)), num_episodes=cfg.num_episodes,
+                            num_defective=cfg.num_defective, defect=cfg.defect, seed=cfg.dataset_seed,
+                            action_noise=cfg.action_noise, num_workers=workers))
+
+
+def run_experiment(cfg: ExperimentConfig, results_dir: str | Path = "results", *, workers: int = 2,
+                   executor: str = "local", ray_address: str | None = None, work_dir: str | Path = "outputs/experiments",
+                   progress: bool = True) -> dict:
+    """Run (or resume) the whole experiment and write its tables. Returns a summary."""
+    from lerobot_phasecure.experiments.tables import write_tables
+
+    results = Path(results_dir) / cfg.name
+    work = Path(work_dir) / cfg.name
+    t0 = time.perf_counter()
+    atomic_write_text(results / "config.json", json.dumps(cfg.to_dict(), indent=2) + "\n")
+    ensure_datasets(cfg, workers)
+    t_data = time.perf_counter() - t0
+    pool = LocalExecutor(workers) if executor == "local" else RayExecutor(ray_address, workers)
+
+    needs_sweep = any(c in SELECTION_DEPENDENT for c in cfg.conditions)
+    first = [c for t in cfg.tasks for c in condition_cells(cfg, t, dependent=False)]
+    if needs_sweep:
+        first = [c for t in cfg.tasks for c in sweep_cells(cfg, t)] + first
+    done = run_cells(first, cfg, results, work, pool, {}, progress)
+
+    selections = {}
+    if needs_sweep:
+        for task in cfg.tasks:
+            selections[task] = select_metrics(cfg, task, {c: r for c, r in done.items() if c.condition == "sweep"})
+            Selection(phase_metrics=selections[task]["phase_metrics"], phase_success=selections[task]["phase_success"],
+                      uniform_metric=cfg.uniform_metric.metric, threshold=cfg.threshold,
+                      extra={"task": task, "sweep_success": selections[task]["sweep_success"],
+                             "sweep_seed": cfg.sweep_seed}).save(results / "selection" / f"{task}.json")
+        second = [c for t in cfg.tasks for c in condition_cells(cfg, t, dependent=True)]
+        done.update(run_cells(second, cfg, results, work, pool, selections, progress))
+    wall = time.perf_counter() - t0
+    summary = write_tables(cfg, results, done, selections, wall_seconds=wall, data_seconds=t_data)
+    return summary

@@ -1,0 +1,39 @@
+"""`phasecure reproduce`: run (or resume) an experiment configuration end to end and
+write its results tables under `results_dir/<experiment name>/`."""
+
+import logging
+from dataclasses import dataclass
+
+import draccus
+
+
+@dataclass
+class ReproduceConfig:
+    # Experiment configuration: a path, or a name in configs/experiments/ (paper, demo,
+    # smoke).
+    config: str = "demo"
+    # Folder of the results tables and per-cell JSON (one subfolder per experiment).
+    results_dir: str = "results"
+    # Folder of checkpoints and other bulky intermediate files.
+    work_dir: str = "outputs/experiments"
+    # Parallel worker processes (cells run in parallel; each cell uses one core).
+    workers: int = 2
+    # local (worker processes on this machine) or ray (tasks on a Ray cluster).
+    executor: str = "local"
+    # Address of an existing Ray cluster, e.g. "ray://head:10001" or "auto" (default: start a
+    # local Ray instance).
+    ray_address: str | None = None
+
+
+@draccus.wrap()
+def main(cfg: ReproduceConfig) -> None:
+    logging.basicConfig(level=logging.WARNING)
+    from lerobot_phasecure.experiments.config import load_experiment
+    from lerobot_phasecure.experiments.runner import run_experiment
+
+    if cfg.executor not in ("local", "ray"):
+        raise ValueError(f"Unknown executor {cfg.executor!r}; use local or ray.")
+    experiment = load_experiment(cfg.config)
+    summary = run_experiment(experiment, cfg.results_dir, workers=cfg.workers, executor=cfg.executor,
+                             ray_address=cfg.ray_address, work_dir=cfg.work_dir)
+    print(f"Results in {cfg.results_dir}/{experiment.name}/ (wall {summary['timing']['wall_seconds'] / 60:.1f} min)")

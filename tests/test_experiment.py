@@ -1,0 +1,84 @@
+"""The experiment runner on the small preset, for real: LIBERO datasets, training,
+closed-loop evaluation, tables; then resume and selective invalidation."""
+
+import json
+import os
+import time
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from lerobot_phasecure import curate
+from lerobot_phasecure.experiments.cells import dataset_dir
+from lerobot_phasecure.experiments.config import load_experiment
+from lerobot_phasecure.experiments.runner import run_experiment
+
+pytestmark = pytest.mark.libero
+
+
+@pytest.fixture(scope="module")
+def smoke(tmp_path_factory):
+    base = tmp_path_factory.mktemp("experiment")
+    cfg = load_experiment("smoke")
+    cfg.data_dir = str(base / "datasets")
+    t0 = time.perf_counter()
+    summary = run_experiment(cfg, base / "results", workers=2, work_dir=base / "work", progress=False)
+    return cfg, base, summary, time.perf_counter() - t0
+
+
+def cells_dir(base, cfg):
+    return base / "results" / cfg.name / "cells" / cfg.tasks[0]
+
+
+def test_every_cell_and_table_is_written(smoke):
+    cfg, base, summary, _ = smoke
+    results = base / "results" / cfg.name
+    labels = sorted(p.stem for p in cells_dir(base, cfg).glob("*.json"))
+    assert labels == sorted(["oracle__s42", "global__s42", "uniform__s42", "phase_gated__s42",
+                             "phase_gated_threshold__s42", "contaminated__s42"]
+                            + [f"sweep__{p}__gripper_timing__s42" for p in ("PREGRASP", "DESCEND", "LIFT", "TRANSPORT")])
+    for table in ("main", "main_bootstrap", "per_seed", "defective_kept", "selection", "sweep", "threshold"):
+        assert (results / f"{table}.md").is_file() and (results / f"{table}.csv").is_file(), table
+    main = pd.read_csv(results / "main.csv")
+    assert set(main["condition"]) == set(cfg.conditions)
+    assert summary["timing"]["cells"] == 10 and summary["timing"]["env_steps"] > 0
+    assert (results / "main.png").is_file() and (results / "README.md").is_file()
+
+
+def test_oracle_and_contaminated_are_the_ceiling_and_floor_sets(smoke):
+    cfg, base, _, _ = smoke
+    truth = json.loads((dataset_dir(cfg) / cfg.tasks[0] / "phasecure_ground_truth.json").read_text())["episodes"]
+    clean = sorted(e["episode_index"] for e in truth if not e["defective"])
+    oracle = json.loads((cells_dir(base, cfg) / "oracle__s42.json").read_text())
+    contaminated = json.loads((cells_dir(base, cfg) / "contaminated__s42.json").read_text())
+    assert oracle["kept_episodes"] == clean and oracle["defective_kept"] == 0
+    assert contaminated["num_kept"] == cfg.num_episodes and contaminated["defective_kept"] == cfg.num_defective
+    uniform = json.loads((cells_dir(base, cfg) / "uniform__s42.json").read_text())
+    assert uniform["num_kept"] == cfg.keep and 0.0 <= uniform["auroc"] <= 1.0
+    assert 0.0 <= uniform["success_rate"] <= 1.0 and uniform["rollouts"] == cfg.rollouts
+
+
+def test_selection_file_is_read_by_curate_as_is(smoke):
+    cfg, base, _, _ = smoke
+    path = base / "results" / cfg.name / "selection" / f"{cfg.tasks[0]}.json"
+    selection = json.loads(path.read_text())
+    assert set(selection["phase_metrics"]) == {"PREGRASP", "DESCEND", "LIFT", "TRANSPORT"}
+    result = curate(dataset_dir(cfg) / cfg.tasks[0], "phase_gated", selection=path, keep=cfg.keep)
+    gated = json.loads((cells_dir(base, cfg) / "phase_gated__s42.json").read_text())
+    assert result.kept_episodes == gated["kept_episodes"]
+
+
+def test_a_rerun_skips_finished_cells_and_a_change_reruns_only_what_it_touches(smoke):
+    cfg, base, _, first_wall = smoke
+    files = {p.name: p.stat().st_mtime_ns for p in cells_dir(base, cfg).glob("*.json")}
+    t0 = time.perf_counter()
+    run_experiment(cfg, base / "results", workers=2, work_dir=base / "work", progress=False)
+    assert {p.name: p.stat().st_mtime_ns for p in cells_dir(base, cfg).glob("*.json")} == files
+    assert time.perf_counter() - t0 < first_wall / 3
+
+    cfg.global_metric.metric = "gripper_timing"
+    run_experiment(cfg, base / "results", workers=2, work_dir=base / "work", progress=False)
+    changed = {p.name for p in cells_dir(base, cfg).glob("*.json") if p.stat().st_mtime_ns != files[p.name]}
+    assert changed == {"global__s42.json"}
+    assert json.loads((cells_dir(base, cfg) / "global__s42.json").read_text())["curation"]["metric"] == "gripper_timing"

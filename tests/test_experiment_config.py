@@ -1,0 +1,53 @@
+"""Experiment configurations: the shipped ones load, bad ones stop before any work."""
+
+import json
+
+import pytest
+
+from lerobot_phasecure.experiments.cells import Cell, cell_key, cell_payload
+from lerobot_phasecure.experiments.config import EXPERIMENTS_DIR, ExperimentConfigError, load_experiment
+
+
+@pytest.mark.parametrize("name", ["paper", "demo", "smoke"])
+def test_shipped_configs_load(name):
+    cfg = load_experiment(name)
+    assert cfg.keep <= cfg.num_episodes and cfg.seeds
+
+
+def test_paper_config_is_the_papers_protocol():
+    cfg = load_experiment("paper")
+    assert (cfg.num_episodes, cfg.num_clean, cfg.keep, cfg.rollouts, cfg.threshold) == (80, 16, 60, 30, 0.6)
+    assert cfg.seeds == [42, 0, 7, 1, 2] and len(cfg.tasks) == 3
+    assert cfg.global_metric.reason and cfg.uniform_metric.reason
+
+
+@pytest.mark.parametrize(
+    "edit, message",
+    [
+        ({"tasks": ["libero_object_99"]}, "task 'libero_object_99'"),
+        ({"candidates": ["gripper_timing", "vibes"]}, "unknown metric 'vibes'"),
+        ({"conditions": ["oracle", "best_guess"]}, "unknown condition 'best_guess'"),
+        ({"seeds": []}, "seeds is empty"),
+        ({"keep": 81}, "keep=81 must be in 1..num_episodes=80"),
+        ({"num_clean": 0}, "num_clean=0"),
+        ({"colour": "blue"}, "unknown field"),
+        ({"threshold": 60}, "threshold=60 is a success rate"),
+    ],
+)
+def test_bad_configs_are_refused(tmp_path, edit, message):
+    raw = {**json.loads((EXPERIMENTS_DIR / "paper.json").read_text()), **edit}
+    path = tmp_path / "bad.json"
+    path.write_text(json.dumps(raw))
+    with pytest.raises(ExperimentConfigError, match=message):
+        load_experiment(path)
+
+
+def test_cell_keys_change_only_with_their_inputs():
+    cfg = load_experiment("smoke")
+    oracle, uniform = Cell(cfg.tasks[0], "oracle", 42), Cell(cfg.tasks[0], "uniform", 42)
+    before = {c: cell_key(cell_payload(c, cfg, None)) for c in (oracle, uniform)}
+    cfg.uniform_metric.metric = "smoothness"  # touches the uniform cells only
+    after = {c: cell_key(cell_payload(c, cfg, None)) for c in (oracle, uniform)}
+    assert before[oracle] == after[oracle] and before[uniform] != after[uniform]
+    cfg.rollouts += 1  # touches every cell
+    assert cell_key(cell_payload(oracle, cfg, None)) != before[oracle]
