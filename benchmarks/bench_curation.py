@@ -88,9 +88,11 @@ def per_episode_baseline(batch: EpisodeBatch) -> None:
 
 
 def streaming_peak(batch: EpisodeBatch) -> float:
-    """Peak memory (MB) allocated while the chunk-by-chunk metrics score every segment."""
+    """Peak memory (MB) allocated while the chunk-by-chunk metrics score every segment
+    (on a fresh copy of the batch, made before measuring, so nothing is cached)."""
+    fresh = batch.subset(np.arange(batch.num_episodes))
     tracemalloc.start()
-    score_segments(batch, [(p, m) for p in (None, *Phase) for m in STREAMING])
+    score_segments(fresh, [(p, m) for p in (None, *Phase) for m in STREAMING])
     _, peak = tracemalloc.get_traced_memory()
     tracemalloc.stop()
     return peak / 1e6
