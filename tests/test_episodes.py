@@ -117,3 +117,15 @@ def test_gripper_phases_match_labels_at_the_grasp(contaminated_dataset):
     # The gripper closes within a frame or two of the labelled start of LIFT.
     gap = np.abs(found.bounds[:, Phase.LIFT, 0] - labelled.bounds[:, Phase.LIFT, 0])
     assert gap.max() <= 2
+
+
+def test_a_repo_id_in_the_local_lerobot_cache_is_found(contaminated_dataset, tmp_path, monkeypatch):
+    import lerobot.utils.constants as constants
+
+    monkeypatch.setattr(constants, "HF_LEROBOT_HOME", tmp_path)
+    (tmp_path / "someone").mkdir()
+    (tmp_path / "someone" / "pick_place").symlink_to(contaminated_dataset)
+    batch = load_episodes("someone/pick_place")
+    assert batch.num_episodes == 24
+    with pytest.raises(DatasetError, match="nothing is downloaded at curation time"):
+        load_episodes("someone/not_downloaded")
