@@ -228,9 +228,10 @@ def train_policy(
         params = [p for p in policy.parameters() if p.requires_grad]
         generator = torch.Generator().manual_seed(seed)
         num_frames = len(episode_index)
-        epoch_losses = []
+        epoch_losses, epoch_seconds = [], []
         steps = 0
         for _ in range(epochs):
+            epoch_start = time.perf_counter()
             order = torch.randperm(num_frames, generator=generator)
             total = 0.0
             for start in range(0, num_frames, batch_size):
@@ -243,6 +244,7 @@ def train_policy(
                 total += float(loss.detach()) * len(rows)
                 steps += 1
             epoch_losses.append(total / num_frames)
+            epoch_seconds.append(time.perf_counter() - epoch_start)
         policy.eval()
         trained_s = time.perf_counter() - started - loaded_s
 
@@ -263,6 +265,7 @@ def train_policy(
             "num_threads": torch.get_num_threads(),
             "final_loss": epoch_losses[-1],
             "epoch_losses": epoch_losses,
+            "epoch_seconds": epoch_seconds,
             "load_s": loaded_s,
             "train_s": trained_s,
             "stats_from": "the kept episodes",

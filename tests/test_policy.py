@@ -92,6 +92,16 @@ def test_preprocessor_normalises_state_and_action_but_not_phase():
     assert torch.allclose(post(torch.zeros(3, ACTION_DIM)), torch.full((3, ACTION_DIM), 0.5))  # mid-range
 
 
+def test_constant_state_channels_are_centred_not_amplified():
+    config = make_config()
+    stats = make_stats()
+    stats["observation.state"]["std"] = np.array([2.0, 0.0, 1e-9, 2.0, 2.0, 2.0, 2.0])
+    pre, _ = make_phase_mlp_pre_post_processors(config, dataset_stats=stats)
+    state = torch.full((1, STATE_DIM), 1.0 + 1e-6)  # the mean plus simulator jitter
+    out = pre({"observation.state": state, "observation.phase": torch.tensor([0])})["observation.state"]
+    assert out.abs().max() < 1e-2
+
+
 def test_forward_loss_and_per_sample_loss():
     torch.manual_seed(0)
     policy = PhaseMLPPolicy(make_config())

@@ -44,6 +44,10 @@ class PhaseMLPConfig(PreTrainedConfig):
         num_phases: Number of task phases, the length of the phase one-hot.
         state_keys: Observation features the MLP reads besides the phase, in order. None
             means every non-image `observation.*` input feature other than `phase_key`.
+        min_state_std: Floor on the standard deviation used to normalise state features:
+            a channel that is (nearly) constant in the training data (an object's resting
+            height, a placement that never varies) is centred but not amplified, so
+            simulator jitter of 1e-6 does not become an input of hundreds.
         hidden_dims: Widths of the hidden layers. The paper uses two layers of 256.
         activation: Hidden-layer non-linearity, one of "relu", "tanh", "gelu".
         optimizer_lr: Adam learning rate (the paper: 1e-3).
@@ -64,6 +68,7 @@ class PhaseMLPConfig(PreTrainedConfig):
     phase_key: str = PHASE_KEY
     num_phases: int = NUM_PHASES
     state_keys: list[str] | None = None
+    min_state_std: float = 1e-3
 
     hidden_dims: list[int] = field(default_factory=lambda: [256, 256])
     activation: str = "relu"

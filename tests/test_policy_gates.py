@@ -1,0 +1,67 @@
+"""The ceiling and the floor: closed-loop success of phase_mlp trained on clean vs contaminated demos.
+
+Trained on the 16 clean episodes of a generated contaminated dataset (80 episodes, 64 with
+the early-release defect), the policy must succeed on at least 80% of closed-loop rollouts;
+trained on all 80 it must fail on most. Rollouts use the testbed's evaluator (online phase
+tracker, evaluation seeds disjoint from the demonstrations').
+
+The dataset is generated once with `phasecure generate`'s defaults and kept in pytest's
+cache (`.pytest_cache/d/phasecure_gate_datasets`); set PHASECURE_GATE_DATASETS to a folder
+that already holds `<task>/` datasets to use those instead. A first run simulates 80
+demonstrations (several minutes); later runs train and evaluate only (~2-3 minutes per task
+on 2 idle cores).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import pytest
+
+pytestmark = [pytest.mark.libero, pytest.mark.slow]
+
+TASKS = os.environ.get("PHASECURE_GATE_TASKS", "libero_object_0").split(",")
+ROLLOUTS = int(os.environ.get("PHASECURE_GATE_ROLLOUTS", "20"))
+SEED = 42  # the paper's first training seed
+
+
+@pytest.fixture(scope="module")
+def datasets_dir(request) -> Path:
+    pytest.importorskip("libero")
+    if os.environ.get("PHASECURE_GATE_DATASETS"):
+        return Path(os.environ["PHASECURE_GATE_DATASETS"])
+    return Path(request.config.cache.mkdir("phasecure_gate_datasets"))
+
+
+def _dataset(datasets_dir: Path, task: str) -> Path:
+    from lerobot_phasecure.testbed.generate import GenerateConfig, generate
+
+    root = datasets_dir / task
+    if not (root / "meta" / "info.json").is_file():
+        generate(GenerateConfig(tasks=[task], output_dir=str(datasets_dir), num_workers=2, progress=False))
+    return root
+
+
+def _success(root: Path, task: str, episodes, out: Path):
+    from lerobot_phasecure.testbed.evaluate import checkpoint_factory, evaluate
+    from lerobot_phasecure.training import train_policy
+
+    ckpt = train_policy(root, episodes, seed=SEED, output_dir=out, epochs=300, batch_size=256)
+    return evaluate(task, checkpoint_factory(str(ckpt)), ROLLOUTS, seed=0, num_workers=2)
+
+
+@pytest.mark.parametrize("task", TASKS)
+def test_clean_demos_reach_the_ceiling_and_contaminated_demos_fail(task, datasets_dir, tmp_path):
+    root = _dataset(datasets_dir, task)
+    truth = json.loads((root / "phasecure_ground_truth.json").read_text())["episodes"]
+    clean = [e["episode_index"] for e in truth if not e["defective"]]
+    assert len(clean) == 16 and len(truth) == 80
+
+    oracle = _success(root, task, clean, tmp_path / "oracle")
+    contaminated = _success(root, task, None, tmp_path / "contaminated")
+    report = f"{task}: oracle {oracle.summary()} | contaminated {contaminated.summary()}"
+    print(report)
+    assert oracle.successes >= 0.8 * oracle.n, report
+    assert contaminated.successes < 0.5 * contaminated.n, report
