@@ -28,6 +28,7 @@ from lerobot_phasecure.metrics import (
     motion_channels,
 )
 from lerobot_phasecure.phases import Phase
+from lerobot_phasecure.separation import separation
 from lerobot_phasecure.strategies import (
     CurationConfigError,
     Plan,
@@ -160,7 +161,8 @@ def curate(
             phase_success, threshold and the fallback metric; explicit arguments win.
         threshold: with ``phase_gated``, phases whose `phase_success` is below it use
             `metric` instead of their selected metric.
-        aggregate: how per-phase ranks combine: ``mean`` or ``worst_phase``.
+        aggregate: how per-phase ranks combine: ``mean``, ``worst_phase`` or ``weighted``
+            (by each phase's label-free `separation`).
         keep_fraction: fraction of episodes kept, in (0, 1]; the count is rounded down.
         keep: keep exactly this many episodes instead of a fraction.
         phase: with ``global``, score this phase alone instead of the whole trajectory.
@@ -233,7 +235,9 @@ def curate(
         table[score_column(phase, name)] = values
         table[rank_column(phase, name)] = rank_normalise(values)
     ranks = np.stack([table[rank_column(p, m)] for p, m in plan.assignments], axis=1)
-    agg = aggregate_ranks(ranks, plan.aggregate)
+    # weighted: each phase counts by how cleanly its scores split into two groups.
+    weights = np.array([separation(scores[a]) for a in plan.assignments]) if plan.aggregate == "weighted" else None
+    agg = aggregate_ranks(ranks, plan.aggregate, weights)
     kept = select_top(agg, batch.episode_index, count)
     table["aggregate"] = agg
     order = np.lexsort((batch.episode_index, -agg))
@@ -245,6 +249,7 @@ def curate(
 
     settings = {
         **plan.describe(),
+        "weights": None if weights is None else {segment_name(p): float(w) for (p, _), w in zip(plan.assignments, weights)},
         "metric": metric,
         "phase_metrics": {segment_name(p): m for p, m in plan.assignments} if strategy == "phase_gated" else None,
         "threshold": threshold,

@@ -24,7 +24,7 @@ from lerobot_phasecure.metrics import METRIC_NAMES
 from lerobot_phasecure.phases import PHASE_NAMES, Phase, parse_phase
 
 STRATEGIES = ("global", "uniform", "phase_gated")
-AGGREGATES = ("mean", "worst_phase")
+AGGREGATES = ("mean", "worst_phase", "weighted")
 TRAJECTORY = "trajectory"  # the segment name of the whole truncated trajectory
 
 
@@ -220,12 +220,22 @@ def rank_normalise(scores: np.ndarray) -> np.ndarray:
     return out
 
 
-def aggregate_ranks(ranks: np.ndarray, how: str = "mean") -> np.ndarray:
-    """Combine (E, S) per-segment ranks into one (E,) aggregate."""
+def aggregate_ranks(ranks: np.ndarray, how: str = "mean", weights: np.ndarray | None = None) -> np.ndarray:
+    """Combine (E, S) per-segment ranks into one (E,) aggregate.
+
+    ``mean`` averages the ranks; ``worst_phase`` takes each episode's lowest rank, so a
+    defect seen in one phase cannot be averaged away; ``weighted`` averages with
+    `weights` (S,), e.g. each segment's `separation` (all-zero weights fall back to mean).
+    """
     if how == "mean":
         return ranks.mean(axis=1)
     if how == "worst_phase":
         return ranks.min(axis=1)
+    if how == "weighted":
+        w = np.asarray(weights, dtype=np.float64) if weights is not None else np.zeros(ranks.shape[1])
+        if not np.isfinite(w).all() or w.sum() <= 0:
+            return ranks.mean(axis=1)
+        return ranks @ (w / w.sum())
     raise CurationConfigError(f"Unknown aggregate {how!r}. Aggregates are: {', '.join(AGGREGATES)}.")
 
 

@@ -82,3 +82,35 @@ def test_a_rerun_skips_finished_cells_and_a_change_reruns_only_what_it_touches(s
     changed = {p.name for p in cells_dir(base, cfg).glob("*.json") if p.stat().st_mtime_ns != files[p.name]}
     assert changed == {"global__s42.json"}
     assert json.loads((cells_dir(base, cfg) / "global__s42.json").read_text())["curation"]["metric"] == "gripper_timing"
+
+
+def test_results_notebook_draws_the_tables(smoke):
+    import nbformat
+    from nbclient import NotebookClient
+
+    cfg, base, _, _ = smoke
+    notebook = Path(__file__).resolve().parents[1] / "notebooks" / "results.ipynb"
+    nb = nbformat.read(notebook, as_version=4)
+    os.environ["PHASECURE_RESULTS"] = str(base / "results" / cfg.name)
+    try:
+        NotebookClient(nb, timeout=300, kernel_name="python3",
+                       resources={"metadata": {"path": str(notebook.parent)}}).execute()
+    finally:
+        del os.environ["PHASECURE_RESULTS"]
+    outputs = "".join(o.get("text", "") for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", []))
+    assert f"{cfg.name}: 10 cells" in outputs
+    assert any(o.get("output_type") == "display_data" and "image/png" in o.get("data", {})
+               for c in nb.cells for o in c.get("outputs", []))
+
+
+def test_ray_executor_runs_a_cell_on_a_local_ray_instance(smoke):
+    cfg, base, _, _ = smoke
+    target = cells_dir(base, cfg) / "oracle__s42.json"
+    before = json.loads(target.read_text())
+    target.unlink()
+    run_experiment(cfg, base / "results", workers=1, executor="ray", work_dir=base / "work", progress=False)
+    after = json.loads(target.read_text())
+    assert after["key"] == before["key"] and after["kept_episodes"] == before["kept_episodes"]
+    import ray
+
+    ray.shutdown()
