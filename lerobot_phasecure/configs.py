@@ -67,7 +67,8 @@ class CurationSettings:
     selection: str | None = None
     # With phase_gated: a phase whose sweep success is below this falls back to `metric`.
     threshold: float | None = None
-    # How per-phase ranks combine: mean or worst_phase.
+    # How per-phase ranks combine: mean, worst_phase (an episode is as good as its worst
+    # phase) or weighted (phases weighted by how cleanly their scores split in two groups).
     aggregate: str = "mean"
     # Fraction of episodes kept, in (0, 1]; the count is rounded down.
     keep_fraction: float = 0.75

@@ -142,7 +142,8 @@ def _make_filtered_config_class():
         filter_phase_metrics: str | None = None
         # phase_gated: phases whose sweep success is below this fall back to filter_metric.
         filter_threshold: float | None = None
-        # How per-phase ranks combine: mean or worst_phase.
+        # How per-phase ranks combine: mean, worst_phase or weighted (by each phase's
+        # label-free score separation).
         filter_aggregate: str = "mean"
         # Features the filter reads (defaults match the LIBERO testbed and most datasets).
         filter_state_key: str = "observation.state"

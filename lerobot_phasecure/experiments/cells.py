@@ -65,13 +65,17 @@ def curation_spec(cell: Cell, cfg: ExperimentConfig, selection: dict | None) -> 
         return {"strategy": "global", "metric": cell.condition.split(":", 1)[1]}
     if cell.condition == "uniform":
         return {"strategy": "uniform", "metric": cfg.uniform_metric.metric}
+    if cell.condition == "sweep_free":
+        return {"strategy": "phase_gated", "sweep_free": list(cfg.candidates)}
+    if cell.condition == "sweep_free_global":
+        return {"strategy": "global", "sweep_free": list(cfg.candidates)}
     if selection is None:
         raise ValueError(f"{cell.label} needs the sweep's selection of task {cell.task}.")
     spec = {"strategy": "phase_gated", "phase_metrics": selection["phase_metrics"]}
     if cell.condition == "phase_gated_threshold":
         spec.update(threshold=cfg.threshold, phase_success=selection["phase_success"], metric=cfg.uniform_metric.metric)
-    if cell.condition == "worst_phase":
-        spec["aggregate"] = "worst_phase"
+    if cell.condition in ("worst_phase", "weighted"):
+        spec["aggregate"] = cell.condition
     return spec
 
 
@@ -128,6 +132,14 @@ def run_cell(payload: dict, work_dir: str) -> dict:
     elif spec.get("episodes") == "all":
         kept = sorted(int(e) for e in truth.index)
     else:
+        if "sweep_free" in spec:  # choose the metrics from the scores alone, then curate
+            from lerobot_phasecure.separation import choose_metrics
+
+            choice = choose_metrics(root, spec.pop("sweep_free"))
+            if spec["strategy"] == "global":
+                spec["metric"] = choice["global_metric"]
+            else:
+                spec["phase_metrics"] = choice["phase_metrics"]
         result = curate(root, keep=payload["keep"], **spec)
         kept = result.kept_episodes
         defective = truth.loc[result.scores["episode_index"], "defective"].to_numpy(dtype=bool)

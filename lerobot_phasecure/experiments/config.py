@@ -19,6 +19,9 @@ CONDITIONS = (
     "contaminated",  # all episodes (the floor)
     "global_candidates",  # every candidate metric as a global strategy
     "worst_phase",  # the sweep's metric per phase, worst phase rank
+    "weighted",  # the sweep's metric per phase, ranks weighted by each phase's separation
+    "sweep_free",  # phase_gated with the label-free choice of metric per phase (no sweep)
+    "sweep_free_global",  # global with the label-free choice of whole-trajectory metric
 )
 EXPERIMENTS_DIR = Path(__file__).resolve().parents[2] / "configs" / "experiments"
 

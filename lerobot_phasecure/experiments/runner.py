@@ -17,7 +17,7 @@ from lerobot_phasecure.io import atomic_write_text
 from lerobot_phasecure.phases import PHASE_NAMES
 from lerobot_phasecure.strategies import Selection
 
-SELECTION_DEPENDENT = ("phase_gated", "phase_gated_threshold", "worst_phase")
+SELECTION_DEPENDENT = ("phase_gated", "phase_gated_threshold", "worst_phase", "weighted")
 log = logging.getLogger(__name__)
 
 
