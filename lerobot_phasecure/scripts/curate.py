@@ -7,6 +7,8 @@ from pathlib import Path
 
 import draccus
 
+from lerobot_phasecure.scripts import quiet_lerobot
+
 from lerobot_phasecure.configs import CurateConfig
 from lerobot_phasecure.curation import curate
 from lerobot_phasecure.diagnostics import load_ground_truth
@@ -38,4 +40,5 @@ def run(cfg: CurateConfig) -> Path:
 @draccus.wrap()
 def main(cfg: CurateConfig) -> None:
     logging.basicConfig(level=logging.INFO)
+    quiet_lerobot()
     run(cfg)

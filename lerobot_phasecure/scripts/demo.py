@@ -17,6 +17,8 @@ from pathlib import Path
 
 import draccus
 
+from lerobot_phasecure.scripts import quiet_lerobot
+
 
 @dataclass
 class DemoConfig:
@@ -31,6 +33,7 @@ class DemoConfig:
 @draccus.wrap()
 def main(cfg: DemoConfig) -> None:
     logging.basicConfig(level=logging.WARNING)
+    quiet_lerobot()
     from lerobot_phasecure.configs import CurateConfig, CurationSettings, DatasetSource, ScoreConfig
     from lerobot_phasecure.experiments.cells import dataset_dir
     from lerobot_phasecure.experiments.config import load_experiment
