@@ -59,3 +59,13 @@ def test_eval_command_needs_an_existing_checkpoint(tmp_path):
         run(EvalConfig(task=TASK, checkpoint=str(tmp_path / "none")))
     with pytest.raises(SystemExit, match="unknown --policy"):
         run(EvalConfig(task=TASK, policy="oracle"))
+
+
+def test_a_toppled_placement_is_redrawn_reproducibly(env):
+    from lerobot_phasecure.testbed.seeds import demo_seed
+
+    seed = demo_seed(0, 31)  # LIBERO drops the bowl onto a neighbour on this seed
+    first = env.reset(seed)
+    assert env.reset_redraws >= 1 and first.object_init_pos[2] < 0.91
+    again = env.reset(seed)
+    np.testing.assert_array_equal(first.object_init_pos, again.object_init_pos)

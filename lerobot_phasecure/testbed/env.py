@@ -35,6 +35,11 @@ STATE_INDEX = {name: i for i, name in enumerate(STATE_NAMES)}
 _ROT_SCALE = 0.5
 GRIPPER_OPEN = -1.0
 GRIPPER_CLOSE = 1.0
+# A placement is valid when, after settling, the object moves less than _REST_MOTION (m)
+# per step and has tilted less than _MAX_TILT_DEG from the orientation it was placed in.
+_REST_MOTION = 1e-3
+_MAX_TILT_DEG = 10.0
+_MAX_REDRAWS = 20
 
 
 @dataclass
@@ -115,6 +120,7 @@ class LiberoPickPlaceEnv:
         )
         self.fps = int(self._env.env.control_freq)
         self._steps = 0
+        self.reset_redraws = 0
         self._init_rot: np.ndarray | None = None
         self._object_init: np.ndarray | None = None
         # Seconds spent inside, and calls of, the simulator's step (resets included): for benchmarks.
@@ -143,9 +149,27 @@ class LiberoPickPlaceEnv:
     # -- control ------------------------------------------------------------------------
     def reset(self, seed: int) -> RawObservation:
         """Sample a fresh placement from the task's regions with `seed` and return the first
-        observation (after `reset_settle_steps` zero-action steps that let objects settle)."""
+        observation (after `reset_settle_steps` zero-action steps that let objects settle).
+
+        LIBERO's sampler sometimes drops the object onto a neighbour (it comes to rest
+        tilted) or into an overlap that flings it away. Such a placement is re-drawn with
+        a sub-seed derived from `seed`, so the outcome stays a function of `seed` alone;
+        `self.reset_redraws` counts the re-draws.
+
+        Raises:
+            RuntimeError: when no valid placement is found in `_MAX_REDRAWS` draws.
+        """
+        for redraw in range(_MAX_REDRAWS):
+            draw_seed = int(seed) if redraw == 0 else int(np.random.SeedSequence([int(seed), redraw]).generate_state(1)[0])
+            obs = self._reset_once(draw_seed)
+            if self._placement_ok(obs):
+                self.reset_redraws = redraw
+                return self._raw(obs)
+        raise RuntimeError(f"{self.task.name}: no valid placement for seed {seed} in {_MAX_REDRAWS} draws.")
+
+    def _reset_once(self, seed: int) -> dict:
         # LIBERO's placement samplers draw from numpy's global generator.
-        np.random.seed(int(seed) % (2**32))
+        np.random.seed(seed % (2**32))
         obs = self._env.reset()
         # robosuite integrates the gripper command and keeps it across a soft reset; a fresh
         # episode must not inherit the last one's gripper (reproducibility).
@@ -153,12 +177,25 @@ class LiberoPickPlaceEnv:
             robot.gripper.current_action = np.zeros(robot.gripper.dof)
         self._init_rot = _quat2mat(np.asarray(obs["robot0_eef_quat"]))
         self._object_init = np.asarray(obs[f"{self.task.object}_pos"], dtype=np.float64).copy()
+        self._placed_rot = _quat2mat(np.asarray(obs[f"{self.task.object}_quat"]))
         self._steps = 0
         self._last = obs
+        previous = obs
         for _ in range(self.task.reset_settle_steps):
+            previous = obs
             obs = self._last = self._step_sim(np.zeros(3), GRIPPER_OPEN)
+        self._settle_motion = float(
+            np.linalg.norm(np.asarray(obs[f"{self.task.object}_pos"]) - np.asarray(previous[f"{self.task.object}_pos"]))
+        )
         self._object_init = np.asarray(obs[f"{self.task.object}_pos"], dtype=np.float64).copy()
-        return self._raw(obs)
+        return obs
+
+    def _placement_ok(self, obs: dict) -> bool:
+        """The object is at rest and has not tipped over while settling (the sampler places
+        it in its rest orientation, turned only about the vertical)."""
+        change = _quat2mat(np.asarray(obs[f"{self.task.object}_quat"])) @ self._placed_rot.T
+        tilt = np.degrees(np.arccos(np.clip(change[2, 2], -1.0, 1.0)))
+        return self._settle_motion < _REST_MOTION and tilt < _MAX_TILT_DEG
 
     def _step_sim(self, delta: np.ndarray, gripper: float) -> dict:
         cur = _quat2mat(np.asarray(self._last["robot0_eef_quat"]))

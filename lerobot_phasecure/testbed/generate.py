@@ -260,8 +260,9 @@ def assemble_dataset(task: TaskConfig, cfg: GenerateConfig, work: Path, root: Pa
 
     with np.load(_episode_file(work, 0)) as first:
         fps = int(first["fps"])
+    for stale in root.parent.glob(f".{root.name}.tmp*"):  # left by a run killed while writing
+        shutil.rmtree(stale, ignore_errors=True)
     tmp = root.parent / f".{root.name}.tmp{os.getpid()}"
-    shutil.rmtree(tmp, ignore_errors=True)
     dataset = LeRobotDataset.create(
         repo_id=f"{cfg.repo_id_prefix}/{task.name}",
         fps=fps,
