@@ -114,3 +114,15 @@ def test_ray_executor_runs_a_cell_on_a_local_ray_instance(smoke):
     import ray
 
     ray.shutdown()
+
+
+def test_tables_only_rebuilds_tables_from_finished_cells(smoke):
+    from lerobot_phasecure.experiments.runner import collect_results
+
+    cfg, base, _, _ = smoke
+    results = base / "results" / cfg.name
+    (results / "main.md").unlink()
+    (cells_dir(base, cfg) / "uniform__s42.json").unlink()  # an unfinished cell
+    summary = collect_results(cfg, base / "results")
+    assert summary["timing"]["cells"] == 9
+    assert "uniform" not in pd.read_csv(results / "main.csv")["condition"].tolist()

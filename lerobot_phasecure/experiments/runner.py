@@ -30,11 +30,13 @@ def sweep_cells(cfg: ExperimentConfig, task: str) -> list[Cell]:
 
 
 def condition_cells(cfg: ExperimentConfig, task: str, dependent: bool) -> list[Cell]:
+    """The condition cells of `task`, seed by seed, so that a partial run has every
+    condition for its first seeds."""
     cells = []
-    for condition in cfg.conditions:
-        if (condition in SELECTION_DEPENDENT) != dependent:
-            continue
-        for seed in cfg.seeds:
+    for seed in cfg.seeds:
+        for condition in cfg.conditions:
+            if (condition in SELECTION_DEPENDENT) != dependent:
+                continue
             if condition == "global_candidates":
                 cells += [Cell(task, f"global:{m}", seed) for m in cfg.candidates]
             else:
@@ -142,6 +144,32 @@ def ensure_datasets(cfg: ExperimentConfig, workers: int) -> None:
                             action_noise=cfg.action_noise, num_workers=workers))
 
 
+def collect_results(cfg: ExperimentConfig, results_dir: str | Path = "results") -> dict:
+    """Write the tables from the cells finished so far (of the current configuration),
+    without running anything: the state of a run that is still going or was stopped."""
+    from lerobot_phasecure.experiments.tables import write_tables
+
+    results = Path(results_dir) / cfg.name
+    done, selections = {}, {}
+    for task in cfg.tasks:
+        planned = sweep_cells(cfg, task) + condition_cells(cfg, task, dependent=False)
+        path = results / "selection" / f"{task}.json"
+        if path.is_file():
+            saved = json.loads(path.read_text())
+            selections[task] = {"phase_metrics": saved["phase_metrics"], "phase_success": saved["phase_success"],
+                                "sweep_success": saved.get("sweep_success", {})}
+            planned += condition_cells(cfg, task, dependent=True)
+        for cell in planned:
+            result = load_result(cell_path(results, cell), cell_key(cell_payload(cell, cfg, selections.get(task))))
+            if result is not None:
+                done[cell] = result
+    if not done:
+        raise FileNotFoundError(f"No finished cells of {cfg.name} under {results}.")
+    previous = results / "summary.json"
+    wall = json.loads(previous.read_text())["timing"]["wall_seconds"] if previous.is_file() else float("nan")
+    return write_tables(cfg, results, done, selections, wall_seconds=wall, data_seconds=float("nan"))
+
+
 def run_experiment(cfg: ExperimentConfig, results_dir: str | Path = "results", *, workers: int = 2,
                    executor: str = "local", ray_address: str | None = None, work_dir: str | Path = "outputs/experiments",
                    progress: bool = True) -> dict:
@@ -156,22 +184,23 @@ def run_experiment(cfg: ExperimentConfig, results_dir: str | Path = "results", *
     t_data = time.perf_counter() - t0
     pool = LocalExecutor(workers) if executor == "local" else RayExecutor(ray_address, workers)
 
+    # Task by task, so that a partial run holds complete tasks: the sweep and the
+    # conditions that do not need its selection first, then the ones that do.
     needs_sweep = any(c in SELECTION_DEPENDENT for c in cfg.conditions)
-    first = [c for t in cfg.tasks for c in condition_cells(cfg, t, dependent=False)]
-    if needs_sweep:
-        first = [c for t in cfg.tasks for c in sweep_cells(cfg, t)] + first
-    done = run_cells(first, cfg, results, work, pool, {}, progress)
-
+    done: dict[Cell, dict] = {}
     selections = {}
-    if needs_sweep:
-        for task in cfg.tasks:
-            selections[task] = select_metrics(cfg, task, {c: r for c, r in done.items() if c.condition == "sweep"})
-            Selection(phase_metrics=selections[task]["phase_metrics"], phase_success=selections[task]["phase_success"],
-                      uniform_metric=cfg.uniform_metric.metric, threshold=cfg.threshold,
-                      extra={"task": task, "sweep_success": selections[task]["sweep_success"],
-                             "sweep_seed": cfg.sweep_seed}).save(results / "selection" / f"{task}.json")
-        second = [c for t in cfg.tasks for c in condition_cells(cfg, t, dependent=True)]
-        done.update(run_cells(second, cfg, results, work, pool, selections, progress))
+    for task in cfg.tasks:
+        first = (sweep_cells(cfg, task) if needs_sweep else []) + condition_cells(cfg, task, dependent=False)
+        done.update(run_cells(first, cfg, results, work, pool, {}, progress))
+        if not needs_sweep:
+            continue
+        selection = select_metrics(cfg, task, {c: r for c, r in done.items() if c.condition == "sweep" and c.task == task})
+        selections[task] = selection
+        Selection(phase_metrics=selection["phase_metrics"], phase_success=selection["phase_success"],
+                  uniform_metric=cfg.uniform_metric.metric, threshold=cfg.threshold,
+                  extra={"task": task, "sweep_success": selection["sweep_success"],
+                         "sweep_seed": cfg.sweep_seed}).save(results / "selection" / f"{task}.json")
+        done.update(run_cells(condition_cells(cfg, task, dependent=True), cfg, results, work, pool, selections, progress))
     wall = time.perf_counter() - t0
     summary = write_tables(cfg, results, done, selections, wall_seconds=wall, data_seconds=t_data)
     return summary

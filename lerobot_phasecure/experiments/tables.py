@@ -136,7 +136,8 @@ def write_tables(cfg: ExperimentConfig, results: Path, cells: dict, selections: 
     summary = {"experiment": cfg.name, "timing": timing, "versions": versions(),
                "command": f"phasecure reproduce --config={cfg.name}"}
     atomic_write_text(results / "summary.json", json.dumps(summary, indent=2) + "\n")
-    header = (f"# {cfg.name}\n\nReproduce: `{summary['command']}`. Versions: "
+    header = (f"# {cfg.name}\n\nReproduce: `{summary['command']}` (resumes; `--tables_only=true` rewrites these "
+              "tables from the cells finished so far). Versions: "
               + ", ".join(f"{k} {v}" for k, v in summary["versions"].items()) + ".\n\n"
               f"Wall time {wall_seconds / 60:.1f} min for {timing['cells']} cells; summed over cells: training "
               f"{timing['train_seconds'] / 60:.1f} min, evaluation {timing['eval_seconds'] / 60:.1f} min (simulator "

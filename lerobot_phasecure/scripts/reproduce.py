@@ -23,17 +23,23 @@ class ReproduceConfig:
     # Address of an existing Ray cluster, e.g. "ray://head:10001" or "auto" (default: start a
     # local Ray instance).
     ray_address: str | None = None
+    # Only write the tables from the cells finished so far; run nothing.
+    tables_only: bool = False
 
 
 @draccus.wrap()
 def main(cfg: ReproduceConfig) -> None:
     logging.basicConfig(level=logging.WARNING)
     from lerobot_phasecure.experiments.config import load_experiment
-    from lerobot_phasecure.experiments.runner import run_experiment
+    from lerobot_phasecure.experiments.runner import collect_results, run_experiment
 
     if cfg.executor not in ("local", "ray"):
         raise ValueError(f"Unknown executor {cfg.executor!r}; use local or ray.")
     experiment = load_experiment(cfg.config)
+    if cfg.tables_only:
+        collect_results(experiment, cfg.results_dir)
+        print(f"Tables of the finished cells in {cfg.results_dir}/{experiment.name}/")
+        return
     summary = run_experiment(experiment, cfg.results_dir, workers=cfg.workers, executor=cfg.executor,
                              ray_address=cfg.ray_address, work_dir=cfg.work_dir)
     print(f"Results in {cfg.results_dir}/{experiment.name}/ (wall {summary['timing']['wall_seconds'] / 60:.1f} min)")
