@@ -5,8 +5,9 @@ the early-release defect), the policy must succeed on at least 80% of closed-loo
 trained on all 80 it must fail on most. Rollouts use the testbed's evaluator (online phase
 tracker, evaluation seeds disjoint from the demonstrations').
 
-The dataset is generated once with `phasecure generate`'s defaults and kept in pytest's
-cache (`.pytest_cache/d/phasecure_gate_datasets`); set PHASECURE_GATE_DATASETS to a folder
+The dataset is generated once with `phasecure generate`'s defaults plus DART-style action
+noise (`ACTION_NOISE`: the executed command is perturbed, the expert's correction recorded)
+and kept in pytest's cache (`.pytest_cache/d/phasecure_gate_datasets`); set PHASECURE_GATE_DATASETS to a folder
 that already holds `<task>/` datasets to use those instead. A first run simulates 80
 demonstrations (several minutes); later runs train and evaluate only (~2-3 minutes per task
 on 2 idle cores).
@@ -25,6 +26,10 @@ pytestmark = [pytest.mark.libero, pytest.mark.slow]
 TASKS = os.environ.get("PHASECURE_GATE_TASKS", "libero_object_0").split(",")
 ROLLOUTS = int(os.environ.get("PHASECURE_GATE_ROLLOUTS", "20"))
 SEED = 42  # the paper's first training seed
+# Measured on libero_object_0 (16 clean demos, 300 epochs, batch 256): without noise the
+# policy succeeded 0/30 (all 16 demos follow one path to the pre-grasp pose, and 1-2 cm off
+# it the policy drifts instead of correcting); with noise 0.3 it succeeded 10/10.
+ACTION_NOISE = float(os.environ.get("PHASECURE_GATE_ACTION_NOISE", "0.3"))
 
 
 @pytest.fixture(scope="module")
@@ -40,7 +45,10 @@ def _dataset(datasets_dir: Path, task: str) -> Path:
 
     root = datasets_dir / task
     if not (root / "meta" / "info.json").is_file():
-        generate(GenerateConfig(tasks=[task], output_dir=str(datasets_dir), num_workers=2, progress=False))
+        cfg = GenerateConfig(
+            tasks=[task], output_dir=str(datasets_dir), action_noise=ACTION_NOISE, num_workers=2, progress=False
+        )
+        generate(cfg)
     return root
 
 
