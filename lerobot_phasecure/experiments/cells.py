@@ -1,7 +1,8 @@
 """Cells: the experiment's units of work. A cell is one (task, condition, seed), or one
 (task, phase, metric) of the sweep: curate, train, evaluate, record. Its key hashes every
-input that can change its result, so a changed configuration re-runs only the cells it
-touches, and a result is written atomically when the cell finishes."""
+input that can change its result (the configuration it reads and a fingerprint of the
+code it runs), so a changed configuration re-runs only the cells it touches, and a result
+is written atomically when the cell finishes."""
 
 from __future__ import annotations
 
@@ -14,6 +15,23 @@ from pathlib import Path
 from lerobot_phasecure.experiments.config import ExperimentConfig
 
 RESULT_VERSION = 1  # bump when the meaning of a result changes
+PACKAGE = Path(__file__).resolve().parents[1]
+# The code a cell's result depends on: a change to any of it re-runs the cells.
+TESTBED_CODE = ("testbed",)
+CELL_CODE = (*TESTBED_CODE, "policies", "training.py", "metrics", "curation.py", "strategies.py", "episodes.py",
+             "phases.py", "separation.py", "experiments/cells.py")
+
+
+def code_fingerprint(parts: tuple[str, ...]) -> str:
+    """A short hash of the Python sources under `parts` of this package."""
+    h = hashlib.sha256()
+    for part in parts:
+        path = PACKAGE / part
+        files = sorted(path.rglob("*.py")) if path.is_dir() else [path]
+        for f in files:
+            h.update(str(f.relative_to(PACKAGE)).encode())
+            h.update(f.read_bytes())
+    return h.hexdigest()[:12]
 
 
 @dataclass(frozen=True)
@@ -47,7 +65,8 @@ class Cell:
 def dataset_dir(cfg: ExperimentConfig) -> Path:
     """Where the experiment's datasets live; the folder name carries every generation
     parameter, so a changed parameter generates a new dataset instead of reusing one."""
-    name = f"{cfg.defect}-n{cfg.num_episodes}-c{cfg.num_clean}-seed{cfg.dataset_seed}-noise{cfg.action_noise:g}"
+    name = (f"{cfg.defect}-n{cfg.num_episodes}-c{cfg.num_clean}-seed{cfg.dataset_seed}-noise{cfg.action_noise:g}"
+            f"-code{code_fingerprint(TESTBED_CODE)}")
     return Path(cfg.data_dir) / name
 
 
@@ -86,6 +105,7 @@ def cell_payload(cell: Cell, cfg: ExperimentConfig, selection: dict | None) -> d
 
     return {
         "version": RESULT_VERSION,
+        "code": code_fingerprint(CELL_CODE),
         "cell": asdict(cell),
         "task_config": task_to_dict(load_task(cell.task)),
         "dataset": {
