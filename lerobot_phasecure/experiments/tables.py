@@ -80,7 +80,10 @@ def write_tables(cfg: ExperimentConfig, results: Path, cells: dict, selections: 
         row, ci_row = {"condition": condition}, {"condition": condition}
         for task in cfg.tasks:
             vals = runs[(runs.task == task) & (runs.condition == condition)].sort_values("seed")["success"].to_numpy()
-            row[task] = f"{vals.mean():.1f} ± {vals.std(ddof=1) if len(vals) > 1 else 0.0:.1f}" if len(vals) else ""
+            if len(vals) > 1:
+                row[task] = f"{vals.mean():.1f} ± {vals.std(ddof=1):.1f}"
+            else:  # one seed has no spread to report
+                row[task] = f"{vals.mean():.1f} (1 seed)" if len(vals) else ""
             lo, hi = bootstrap_ci(vals)
             ci_row[task] = f"{vals.mean():.1f} [{lo:.1f}, {hi:.1f}]" if len(vals) > 1 else row[task]
         main_rows.append(row)
