@@ -134,7 +134,7 @@ def simulate_demo(
         if ok:
             if defective:
                 gt.update(defect=defect, **policy.defect.ground_truth())
-            gt.update(seed=reset_seed, rejected_seeds=rejected, length=len(ep))
+            gt.update(seed=reset_seed, placement_redraws=env.reset_redraws, rejected_seeds=rejected, length=len(ep))
             return ep, gt
         rejected.append(reset_seed)
     kind = "defective episode still succeeded" if defective else "clean expert episode failed"
