@@ -6,7 +6,7 @@ import contextlib
 import os
 import shutil
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 
@@ -17,43 +17,43 @@ def _public(path: str) -> None:
     os.chmod(path, 0o666 & ~umask)
 
 
-def atomic_write_text(path: Path, text: str) -> None:
-    """Write `text` to `path` through a temporary file in the same folder and a rename."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as handle:
-            handle.write(text)
-            handle.flush()
-            os.fsync(handle.fileno())
-        _public(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        raise
-
-
-def atomic_write_frame(frame, path: Path) -> None:
-    """Write a pandas DataFrame as parquet or CSV (by suffix), atomically."""
+def _atomic_write(path: Path, write: Callable[[str], None]) -> None:
+    """Call write(tmp) for a temporary file beside `path`, then rename it onto `path`."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     os.close(fd)
     try:
-        if path.suffix == ".parquet":
-            frame.to_parquet(tmp, index=False)
-        elif path.suffix == ".csv":
-            frame.to_csv(tmp, index=False)
-        else:
-            raise ValueError(f"Cannot write a table to {path}: use a .parquet or .csv file name.")
+        write(tmp)
         _public(tmp)
         os.replace(tmp, path)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
         raise
+
+
+def atomic_write_text(path: Path, text: str) -> None:
+    """Write `text` to `path` through a temporary file in the same folder and a rename."""
+
+    def write(tmp: str) -> None:
+        with open(tmp, "w") as handle:
+            handle.write(text)
+            handle.flush()
+            os.fsync(handle.fileno())
+
+    _atomic_write(path, write)
+
+
+def atomic_write_frame(frame, path: Path) -> None:
+    """Write a pandas DataFrame as parquet or CSV (by suffix), atomically."""
+    path = Path(path)
+    if path.suffix == ".parquet":
+        _atomic_write(path, lambda tmp: frame.to_parquet(tmp, index=False))
+    elif path.suffix == ".csv":
+        _atomic_write(path, lambda tmp: frame.to_csv(tmp, index=False))
+    else:
+        raise ValueError(f"Cannot write a table to {path}: use a .parquet or .csv file name.")
 
 
 def check_output_root(output: Path, *, sources: list[Path] = (), overwrite: bool = False) -> Path:
