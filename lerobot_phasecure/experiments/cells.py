@@ -1,8 +1,8 @@
 """Cells: the experiment's units of work. A cell is one (task, condition, seed), or one
 (task, phase, metric) of the sweep: curate, train, evaluate, record. Its key hashes every
-input that can change its result (the configuration it reads and a fingerprint of the
-code it runs), so a changed configuration re-runs only the cells it touches, and a result
-is written atomically when the cell finishes."""
+input that can change its result (the configuration it reads and the result versions
+below), so a changed configuration re-runs only the cells it touches, and a result is
+written atomically when the cell finishes."""
 
 from __future__ import annotations
 
@@ -14,11 +14,15 @@ from pathlib import Path
 
 from lerobot_phasecure.experiments.config import ExperimentConfig
 
-RESULT_VERSION = 1  # bump when the meaning of a result changes
+# Bump DATASET_VERSION when a change to the testbed changes the demonstrations it
+# records, and RESULT_VERSION when a change to curation, training or evaluation changes a
+# cell's result: keys hash the configuration and these versions, not the source code, so
+# that a change to a docstring or a log line does not throw away hours of rollouts. Each
+# result also records a fingerprint of the code that made it (`code`), for provenance.
+DATASET_VERSION = 1
+RESULT_VERSION = 1
 PACKAGE = Path(__file__).resolve().parents[1]
-# The code a cell's result depends on: a change to any of it re-runs the cells.
-TESTBED_CODE = ("testbed",)
-CELL_CODE = (*TESTBED_CODE, "policies", "training.py", "metrics", "curation.py", "strategies.py", "episodes.py",
+CELL_CODE = ("testbed", "policies", "training.py", "metrics", "curation.py", "strategies.py", "episodes.py",
              "phases.py", "separation.py", "experiments/cells.py")
 
 
@@ -66,7 +70,7 @@ def dataset_dir(cfg: ExperimentConfig) -> Path:
     """Where the experiment's datasets live; the folder name carries every generation
     parameter, so a changed parameter generates a new dataset instead of reusing one."""
     name = (f"{cfg.defect}-n{cfg.num_episodes}-c{cfg.num_clean}-seed{cfg.dataset_seed}-noise{cfg.action_noise:g}"
-            f"-code{code_fingerprint(TESTBED_CODE)}")
+            f"-v{DATASET_VERSION}")
     return Path(cfg.data_dir) / name
 
 
@@ -104,8 +108,7 @@ def cell_payload(cell: Cell, cfg: ExperimentConfig, selection: dict | None) -> d
     from lerobot_phasecure.testbed.config import load_task, task_to_dict
 
     return {
-        "version": RESULT_VERSION,
-        "code": code_fingerprint(CELL_CODE),
+        "version": [DATASET_VERSION, RESULT_VERSION],
         "cell": asdict(cell),
         "task_config": task_to_dict(load_task(cell.task)),
         "dataset": {
@@ -191,6 +194,7 @@ def run_cell(payload: dict, work_dir: str) -> dict:
     t_eval = time.perf_counter() - t2
     return {
         "key": key,
+        "code": code_fingerprint(CELL_CODE),
         **payload["cell"],
         "success_rate": outcome.rate,
         "successes": outcome.successes,
