@@ -201,6 +201,11 @@ def train_policy(
     previous_threads = torch.get_num_threads()
     if num_threads is not None:
         torch.set_num_threads(num_threads)
+    # As the fit converges, Adam's state and the gradients fall into float32's subnormal
+    # range, where CPU arithmetic is slow: measured 2.2 ms/step at epoch 0 rising to 13.7 ms
+    # by epoch 55 (300 epochs: 403 s instead of ~50 s). Flushing subnormals to zero keeps
+    # every step at the epoch-0 cost; values below 1e-38 do not change the fit.
+    flush_supported = torch.set_flush_denormal(True)
     try:
         root = Path(dataset_root)
         info = _read_info(root)
@@ -278,6 +283,8 @@ def train_policy(
         return out
     finally:
         torch.set_num_threads(previous_threads)
+        if flush_supported:
+            torch.set_flush_denormal(False)
 
 
 def _read_episode_list(path: Path) -> list[int]:
