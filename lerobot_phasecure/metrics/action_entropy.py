@@ -26,13 +26,16 @@ class ActionEntropy(Metric):
     def score(self, segments: Segments) -> np.ndarray:
         num, width, dims = segments.actions.shape
         low, high = segments.context.action_low, segments.context.action_high
-        span = np.where(high > low, high - low, 1.0)
-        bins = np.clip(((segments.actions - low) / span * self.bins).astype(np.int64), 0, self.bins - 1)
+        scale = (self.bins / np.where(high > low, high - low, 1.0)).astype(np.float32)
         valid = segments.valid
-        # One histogram per (episode, channel), all at once with bincount.
-        keys = (np.arange(num)[:, None, None] * dims + np.arange(dims)[None, None, :]) * self.bins + bins
-        counts = np.bincount(keys[valid].ravel(), minlength=num * dims * self.bins).reshape(num, dims, self.bins)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            p = counts / np.maximum(segments.length, 1)[:, None, None]
-            entropy = -np.where(p > 0, p * np.log(p), 0.0).sum(axis=2)
-        return empty_to_nan(-entropy.mean(axis=1), segments)
+        rows = np.broadcast_to(np.arange(num)[:, None] * self.bins, (num, width))[valid]
+        length = np.maximum(segments.length, 1)[:, None]
+        entropy = np.zeros(num)
+        for d in range(dims):  # one histogram per episode for channel d, all episodes at once
+            values = segments.actions[:, :, d][valid]
+            bins = np.clip(((values - np.float32(low[d])) * scale[d]).astype(np.int64), 0, self.bins - 1)
+            counts = np.bincount(rows + bins, minlength=num * self.bins).reshape(num, self.bins)
+            p = counts / length
+            with np.errstate(invalid="ignore", divide="ignore"):
+                entropy -= np.where(p > 0, p * np.log(p), 0.0).sum(axis=1)
+        return empty_to_nan(-entropy / dims, segments)

@@ -62,13 +62,17 @@ class Segments:
 
     def speed(self) -> np.ndarray:
         """(E, L) speed of the motion channels (norm of the per-frame change times fps);
-        the last valid frame's speed and padding are zero."""
-        pos = self.states[:, :, self.motion_channels].astype(np.float64)
+        the last valid frame's speed and padding are zero. Computed once per segments."""
+        if "speed" in self.cache:
+            return self.cache["speed"]
+        pos = self.states[:, :, self.motion_channels]
         step = np.zeros(pos.shape[:2])
         if pos.shape[1] > 1:
-            step[:, :-1] = np.linalg.norm(np.diff(pos, axis=1), axis=2)
+            delta = np.diff(pos, axis=1).astype(np.float64)
+            step[:, :-1] = np.sqrt(np.einsum("eld,eld->el", delta, delta))
         inside = np.arange(pos.shape[1])[None, :] < (self.length[:, None] - 1)
-        return np.where(inside, step * self.fps, 0.0)
+        self.cache["speed"] = np.where(inside, step * self.fps, 0.0)
+        return self.cache["speed"]
 
 
 @dataclass(frozen=True)
