@@ -150,14 +150,15 @@ def find_gripper_channel(names: list[str], override: int | str | None = None) ->
     return hits[0] if hits else None
 
 
-def _column_to_numpy(column: pa.ChunkedArray, width: int) -> np.ndarray:
-    """A list/fixed-size-list or scalar parquet column as a (rows, width) array."""
-    array = column.combine_chunks()
+def column_to_numpy(column: pa.ChunkedArray | pa.Array, width: int | None = None) -> np.ndarray:
+    """A parquet column of scalars or (fixed-size) lists as a (rows, width) array
+    (`width` inferred when None)."""
+    array = column.combine_chunks() if isinstance(column, pa.ChunkedArray) else column
     if pa.types.is_list(array.type) or pa.types.is_fixed_size_list(array.type) or pa.types.is_large_list(array.type):
         values = array.flatten().to_numpy(zero_copy_only=False)
     else:
         values = array.to_numpy(zero_copy_only=False)
-    return np.asarray(values).reshape(len(array), width)
+    return np.asarray(values).reshape(len(array), -1 if width is None else width)
 
 
 def _data_files(root: Path) -> list[Path]:
@@ -242,7 +243,7 @@ def load_episodes(
     rows = starts[:, None] + np.arange(horizon)[None, :]
 
     def take(key: str, width: int, dtype) -> np.ndarray:
-        values = _column_to_numpy(table[key], width).astype(dtype, copy=False)
+        values = column_to_numpy(table[key], width).astype(dtype, copy=False)
         return values[rows]
 
     states = take(state_key, len(state_names), np.float32)

@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from lerobot_phasecure.episodes import column_to_numpy
 from lerobot_phasecure.phases import PHASE_NAMES
 
 logger = logging.getLogger(__name__)
@@ -44,17 +45,6 @@ def _read_info(dataset_root: Path) -> dict:
     if not info_path.is_file():
         raise TrainingDataError(f"{dataset_root} is not a LeRobotDataset: {info_path} does not exist.")
     return json.loads(info_path.read_text())
-
-
-def _column_to_numpy(column) -> np.ndarray:
-    """A pyarrow column of scalars or fixed-size lists as a (N, D) array."""
-    import pyarrow as pa
-
-    column = column.combine_chunks() if isinstance(column, pa.ChunkedArray) else column
-    if pa.types.is_fixed_size_list(column.type) or pa.types.is_list(column.type):
-        values = column.flatten().to_numpy(zero_copy_only=False)
-        return values.reshape(len(column), -1).copy()  # writable, so torch can share it
-    return column.to_numpy(zero_copy_only=False).reshape(len(column), 1).copy()
 
 
 def load_frames(
@@ -107,7 +97,8 @@ def load_frames(
             raise TrainingDataError("The episode list is empty: nothing to train on.")
         table = table.filter(pc.is_in(table.column("episode_index"), value_set=pa.array(wanted)))
     table = table.sort_by("index")
-    frames = {key: _column_to_numpy(table.column(key)) for key in keys}
+    # Copies, so that the arrays are writable and torch can share them.
+    frames = {key: column_to_numpy(table.column(key)).copy() for key in keys}
     return frames, table.column("episode_index").to_numpy()
 
 
