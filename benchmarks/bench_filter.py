@@ -38,6 +38,9 @@ def main() -> None:
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     from lerobot_phasecure import filter as dataset_filter
+    from lerobot_phasecure.scripts import quiet_lerobot
+
+    quiet_lerobot()
 
     dataset_filter.install()
     print(f"cores: {len(os.sched_getaffinity(0))}, load average: {os.getloadavg()[0]:.1f}")
