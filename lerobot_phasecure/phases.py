@@ -92,6 +92,19 @@ def bounds_from_labels(labels: np.ndarray, lengths: np.ndarray) -> np.ndarray:
     return bounds
 
 
+CLOSED_TOLERANCE = 0.1  # of the gripper's range: how far from open counts as closed
+
+
+def gripper_closed(gripper: np.ndarray, open_level: float | np.ndarray, span: float) -> np.ndarray:
+    """Which gripper readings are closed: those further than CLOSED_TOLERANCE of the
+    dataset's range from the open reading.
+
+    Closed is "away from open", not "past the midpoint": a gripper holding a wide object
+    (a soup can) stops far above the midpoint of its range, yet it is holding.
+    """
+    return np.abs(np.asarray(gripper) - open_level) > CLOSED_TOLERANCE * span
+
+
 def _debounce(closed: np.ndarray, min_run: int) -> np.ndarray:
     """Remove gripper chatter: runs shorter than `min_run` frames take their predecessor's value."""
     out = closed.copy()
@@ -126,7 +139,8 @@ def bounds_from_gripper(
         gripper: float array (E, T), the gripper channel (any units).
         lengths: int array (E,) of valid frames.
         closed_is_high: whether larger values mean closed. Default: decided per episode,
-            taking the state at the episode's first frames as open (a pick starts open).
+            taking the reading at the episode's first frames as open (a pick starts open)
+            and any reading further than a tenth of the range from it as closed.
 
     Returns:
         int array (E, NUM_PHASES, 2) as in `bounds_from_labels`.
@@ -146,17 +160,15 @@ def bounds_from_gripper(
             "The gripper channel never moves, so the grasp cannot be found. Pass phase_key= "
             "with per-frame phase labels, or gripper_channel= naming the right state channel."
         )
-    threshold = 0.5 * (lo + hi)
+    span = hi - lo
     for e in range(num_eps):
         n = int(lengths[e])
         g = gripper[e, :n]
-        high = g > threshold
-        # The gripper is open at the start of a pick: whatever it reads at frame 0 is "open".
         if closed_is_high is None:
-            start_high = bool(_debounce(high, min_run)[: max(1, min_run)].mean() > 0.5)
-            closed = ~high if start_high else high
+            # A pick starts open: the first frames' reading is this episode's open level.
+            closed = gripper_closed(g, np.median(g[: max(1, min_run)]), span)
         else:
-            closed = high if closed_is_high else ~high
+            closed = g > hi - CLOSED_TOLERANCE * span if closed_is_high else g < lo + CLOSED_TOLERANCE * span
         closed = _debounce(closed, min_run)
         close_at = np.flatnonzero(closed)
         if close_at.size == 0:

@@ -104,3 +104,16 @@ def test_chunked_scoring_equals_one_batch(batch):
 def test_unknown_metric_lists_the_metrics():
     with pytest.raises(ValueError, match="Unknown metric 'sparkle'.*gripper_timing"):
         get_metric("sparkle")
+
+
+def test_holding_a_wide_object_counts_as_closed(batch, defective):
+    # LIBERO's soup can stops the fingers at 0.063 of a 0.003-0.081 range, far above the
+    # midpoint; an early release opens them back to 0.08. Closed means away from open.
+    states = batch.states.copy()
+    g = states[:, :, batch.gripper_channel]
+    states[:, :, batch.gripper_channel] = np.where(g < 0.02, 0.063, 0.08)
+    states[0, -1, batch.gripper_channel] = 0.003  # one reading closed on nothing sets the range
+    wide = EpisodeBatch(**{**batch.__dict__, "states": states})
+    for phase in (Phase.LIFT, None):
+        scores = get_metric("gripper_timing").score(make_segments(wide, phase))
+        assert scores[defective].max() < scores[~defective].min(), phase

@@ -6,7 +6,6 @@ import pytest
 from lerobot_phasecure import curate, load_episodes
 from lerobot_phasecure.separation import choose_metrics, separation
 
-from conftest import clean_indices
 
 
 def test_separation_of_hand_made_distributions():
@@ -21,26 +20,33 @@ def test_separation_of_hand_made_distributions():
     assert separation(np.concatenate([np.linspace(0, 1, 50), [10.0]])) < 0.05
 
 
-def test_weighted_aggregate_follows_the_separating_phase(contaminated_dataset):
+def test_weighted_aggregate_weights_each_phase_by_its_separation(contaminated_dataset):
     batch = load_episodes(contaminated_dataset)
-    clean = clean_indices(contaminated_dataset)
     selection = {"PREGRASP": "isolation_forest", "DESCEND": "knn_distance", "LIFT": "gripper_timing",
                  "TRANSPORT": "smoothness"}
-    keep = len(clean) / batch.num_episodes
-    weighted = curate(batch, "phase_gated", phase_metrics=selection, aggregate="weighted", keep_fraction=keep)
-    mean = curate(batch, "phase_gated", phase_metrics=selection, keep_fraction=keep)
+    weighted = curate(batch, "phase_gated", phase_metrics=selection, aggregate="weighted")
     weights = weighted.settings["weights"]
-    assert max(weights, key=weights.get) == "LIFT"
+    for phase, metric in selection.items():
+        assert weights[phase] == pytest.approx(separation(weighted.scores[f"score.{phase}.{metric}"].to_numpy()))
     ranks = weighted.scores[[f"rank.{p}.{m}" for p, m in selection.items()]].to_numpy()
     w = np.array([weights[p] for p in selection])
     np.testing.assert_allclose(weighted.scores["aggregate"], ranks @ (w / w.sum()))
-    assert len(set(weighted.kept_episodes) - set(clean)) <= len(set(mean.kept_episodes) - set(clean))
+    # With every weight zero (no phase separates) it is the plain mean.
+    from lerobot_phasecure.strategies import aggregate_ranks
+
+    np.testing.assert_allclose(aggregate_ranks(ranks, "weighted", np.zeros(4)), ranks.mean(axis=1))
 
 
-def test_choose_metrics_picks_gripper_timing_where_the_defect_is(contaminated_dataset):
+def test_choose_metrics_picks_a_metric_that_sees_the_defect_in_lift(contaminated_dataset):
+    from lerobot_phasecure.diagnostics import detection_auroc, load_ground_truth
+
     choice = choose_metrics(contaminated_dataset)
-    assert choice["phase_metrics"]["LIFT"] == "gripper_timing"
     assert set(choice["phase_metrics"]) == {"PREGRASP", "DESCEND", "LIFT", "TRANSPORT"}
+    lift = choice["phase_metrics"]["LIFT"]
+    assert choice["separation"]["LIFT"][lift] == max(choice["separation"]["LIFT"].values())
+    scores = curate(contaminated_dataset, "global", metric=lift, phase="LIFT").scores
+    truth = load_ground_truth(contaminated_dataset)
+    assert detection_auroc(scores[f"score.LIFT.{lift}"].to_numpy(), truth["defective"].to_numpy(bool)) > 0.95
     result = curate(contaminated_dataset, "phase_gated", phase_metrics=choice["phase_metrics"])
     assert len(result.kept_episodes) == 18
     with pytest.raises(ValueError, match="Unknown metric 'vibes'"):

@@ -20,7 +20,7 @@ from lerobot_phasecure.experiments.config import ExperimentConfig
 # that a change to a docstring or a log line does not throw away hours of rollouts. Each
 # result also records a fingerprint of the code that made it (`code`), for provenance.
 DATASET_VERSION = 1
-RESULT_VERSION = 1
+RESULT_VERSION = 2  # 2: gripper "closed" means away from open (holding a wide object)
 PACKAGE = Path(__file__).resolve().parents[1]
 CELL_CODE = ("testbed", "policies", "training.py", "metrics", "curation.py", "strategies.py", "episodes.py",
              "phases.py", "separation.py", "experiments/cells.py")

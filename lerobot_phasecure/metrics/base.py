@@ -80,15 +80,16 @@ class DatasetContext:
     """Dataset-wide references that let a metric score any chunk of episodes alone.
 
     Attributes:
-        gripper_threshold: midway between the lowest and highest gripper reading.
-        gripper_closed_is_high: whether readings above the threshold mean closed (a pick
-            starts open, so the side most episodes start on is open).
+        gripper_open: the open gripper reading (the median first reading: a pick starts
+            open).
+        gripper_span: the range of the gripper readings; a reading further than a tenth
+            of it from open is closed (`phases.gripper_closed`).
         action_low / action_high: (Da,) range of each action channel.
         median_source_length: median length of this segment before truncation.
     """
 
-    gripper_threshold: float
-    gripper_closed_is_high: bool
+    gripper_open: float
+    gripper_span: float
     action_low: np.ndarray
     action_high: np.ndarray
     median_source_length: float
@@ -98,17 +99,13 @@ def action_and_gripper_ranges(batch: EpisodeBatch) -> dict:
     """The parts of `DatasetContext` that do not depend on the segment."""
     if batch.gripper_channel is not None:
         g = batch.states[:, :, batch.gripper_channel]
-        lo, hi = float(g.min()), float(g.max())
-        if hi - lo > 1e-9:
-            threshold = 0.5 * (lo + hi)
-            closed_is_high = bool(np.mean(g[:, 0] > threshold) < 0.5)
-        else:  # a gripper that never moves is open throughout: nothing reads as closed
-            threshold, closed_is_high = hi, True
+        # A pick starts open: the typical first reading is the open level.
+        open_level, span = float(np.median(g[:, 0])), float(g.max() - g.min())
     else:
-        threshold, closed_is_high = float("nan"), True
+        open_level, span = float("nan"), 0.0
     return {
-        "gripper_threshold": threshold,
-        "gripper_closed_is_high": closed_is_high,
+        "gripper_open": open_level,
+        "gripper_span": span,
         "action_low": batch.actions.min(axis=(0, 1)).astype(np.float64),
         "action_high": batch.actions.max(axis=(0, 1)).astype(np.float64),
     }

@@ -6,6 +6,7 @@ import numpy as np
 from scipy.ndimage import binary_closing
 
 from lerobot_phasecure.metrics.base import Metric, Segments, empty_to_nan
+from lerobot_phasecure.phases import gripper_closed
 
 CHATTER_FRAMES = 3
 
@@ -17,9 +18,10 @@ class GripperTiming(Metric):
     release (or a grasp that never happens) shortens the held stretch. The score needs no
     labels and no consensus trajectory, so it works when most episodes are defective.
 
-    Open and closed are split midway between the dataset's extreme gripper readings, the
-    side most episodes start on being open (see `DatasetContext`). Gaps in the closed
-    signal shorter than `chatter_frames` frames are ignored.
+    A reading is closed when it is further than a tenth of the gripper's range from the
+    open reading (the one episodes start with), so holding a wide object counts as
+    closed (see `phases.gripper_closed`). Gaps in the closed signal shorter than
+    `chatter_frames` frames are ignored.
     """
 
     name = "gripper_timing"
@@ -32,7 +34,7 @@ class GripperTiming(Metric):
         g = _gripper(segments)
         valid = segments.valid
         ctx = segments.context
-        closed = (g > ctx.gripper_threshold) if ctx.gripper_closed_is_high else (g <= ctx.gripper_threshold)
+        closed = gripper_closed(g, ctx.gripper_open, ctx.gripper_span) if ctx.gripper_span > 1e-9 else np.zeros_like(g, bool)
         closed &= valid
         if self.chatter_frames > 1:
             structure = np.ones((1, self.chatter_frames), dtype=bool)
