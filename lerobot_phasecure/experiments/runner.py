@@ -190,7 +190,12 @@ def run_experiment(cfg: ExperimentConfig, results_dir: str | Path = "results", *
     done: dict[Cell, dict] = {}
     selections = {}
     for task in cfg.tasks:
-        first = (sweep_cells(cfg, task) if needs_sweep else []) + condition_cells(cfg, task, dependent=False)
+        # Main conditions first, then the sweep, then the candidate metrics as global: a
+        # run stopped early still holds the conditions that the main table needs.
+        independent = condition_cells(cfg, task, dependent=False)
+        candidates = [c for c in independent if c.condition.startswith("global:")]
+        main = [c for c in independent if not c.condition.startswith("global:")]
+        first = main + (sweep_cells(cfg, task) if needs_sweep else []) + candidates
         done.update(run_cells(first, cfg, results, work, pool, {}, progress))
         if not needs_sweep:
             continue
