@@ -16,6 +16,7 @@ from lerobot_phasecure.episodes import (
     DEFAULT_ACTION_KEY,
     DEFAULT_PHASE_KEY,
     DEFAULT_STATE_KEY,
+    DatasetError,
     EpisodeBatch,
     load_episodes,
 )
@@ -215,8 +216,6 @@ def curate(
     if count > batch.num_episodes:
         raise CurationConfigError(f"keep={count} is more than the {batch.num_episodes} episodes to rank.")
     if any(get_metric(m).needs_gripper for _, m in plan.assignments) and batch.gripper_channel is None:
-        from lerobot_phasecure.episodes import DatasetError
-
         raise DatasetError(
             f"gripper_timing needs the gripper channel and no state channel of {batch.state_names} "
             "is named like 'gripper'. Pass gripper_channel= (index or name)."
