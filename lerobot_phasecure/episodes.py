@@ -8,7 +8,7 @@ still scores) and a thousand-episode dataset loads in well under a second.
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -71,19 +71,13 @@ class EpisodeBatch:
 
     def subset(self, rows: np.ndarray) -> "EpisodeBatch":
         """The episodes at positions `rows` (not episode indices)."""
-        return EpisodeBatch(
+        return replace(
+            self,
             episode_index=self.episode_index[rows],
             states=self.states[rows],
             actions=self.actions[rows],
             lengths=self.lengths[rows],
             bounds=self.bounds[rows],
-            state_names=self.state_names,
-            action_names=self.action_names,
-            gripper_channel=self.gripper_channel,
-            fps=self.fps,
-            phase_source=self.phase_source,
-            root=self.root,
-            meta=self.meta,
         )
 
 

@@ -74,6 +74,11 @@ def kept_episode_stats(root: str | Path, episodes: list[int]) -> dict:
     return aggregate_stats(per_episode)
 
 
+def _check_filter(name: str) -> None:
+    if name not in FILTERS:
+        raise FilterError(f"Unknown --dataset.filter={name!r}. Filters are: {', '.join(FILTERS)}.")
+
+
 def _dataset_location(cfg) -> str:
     if cfg.root:
         return str(cfg.root)
@@ -85,8 +90,7 @@ def resolve(cfg) -> list[int] | None:
     from lerobot_phasecure.curation import curate
     from lerobot_phasecure.strategies import CurationConfigError
 
-    if cfg.filter not in FILTERS:
-        raise FilterError(f"Unknown --dataset.filter={cfg.filter!r}. Filters are: {', '.join(FILTERS)}.")
+    _check_filter(cfg.filter)
     if cfg.filter == "none":
         return None
     phase_metrics, selection = None, None
@@ -156,8 +160,7 @@ def _make_filtered_config_class():
 
         def __post_init__(self) -> None:
             super().__post_init__()
-            if self.filter not in FILTERS:
-                raise FilterError(f"Unknown --dataset.filter={self.filter!r}. Filters are: {', '.join(FILTERS)}.")
+            _check_filter(self.filter)
             if self.filter == "none":
                 return
             if self.streaming:
