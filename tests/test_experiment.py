@@ -116,6 +116,18 @@ def test_ray_executor_runs_a_cell_on_a_local_ray_instance(smoke):
     ray.shutdown()
 
 
+def test_a_part_of_the_run_reuses_the_whole_runs_cells(smoke):
+    cfg, base, _, _ = smoke
+    oracle = cells_dir(base, cfg) / "oracle__s42.json"
+    before = oracle.stat().st_mtime_ns
+    t0 = time.perf_counter()
+    summary = run_experiment(cfg, base / "results", workers=1, work_dir=base / "work", progress=False,
+                             only_conditions=["oracle"])
+    assert time.perf_counter() - t0 < 30, "the part re-ran a finished cell"
+    assert oracle.stat().st_mtime_ns == before
+    assert summary["timing"]["cells"] == 10  # the tables still hold every finished cell
+
+
 def test_tables_only_rebuilds_tables_from_finished_cells(smoke):
     from lerobot_phasecure.experiments.runner import collect_results
 

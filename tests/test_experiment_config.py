@@ -51,3 +51,16 @@ def test_cell_keys_change_only_with_their_inputs():
     assert before[oracle] == after[oracle] and before[uniform] != after[uniform]
     cfg.rollouts += 1  # touches every cell
     assert cell_key(cell_payload(oracle, cfg, None)) != before[oracle]
+
+
+def test_a_part_of_the_run_names_only_the_experiments_tasks_and_conditions():
+    from lerobot_phasecure.experiments.runner import restrict
+
+    cfg = load_experiment("paper")
+    part = restrict(cfg, ["libero_goal_8"], ["oracle", "contaminated"])
+    assert part.tasks == ["libero_goal_8"] and part.conditions == ["oracle", "contaminated"]
+    assert cfg.tasks != part.tasks  # the configuration itself is untouched
+    with pytest.raises(ExperimentConfigError, match=r"only_tasks: \['libero_goal_9'\] not in experiment 'paper'"):
+        restrict(cfg, ["libero_goal_9"], None)
+    with pytest.raises(ExperimentConfigError, match="only_conditions: \\['sweep_free'\\]"):
+        restrict(cfg, None, ["sweep_free"])

@@ -3,6 +3,7 @@ tables. Finished cells are skipped, so a killed run resumes where it stopped."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import time
@@ -144,9 +145,10 @@ def ensure_datasets(cfg: ExperimentConfig, workers: int) -> None:
                             action_noise=cfg.action_noise, num_workers=workers))
 
 
-def collect_results(cfg: ExperimentConfig, results_dir: str | Path = "results") -> dict:
+def collect_results(cfg: ExperimentConfig, results_dir: str | Path = "results", add_wall_seconds: float = 0.0) -> dict:
     """Write the tables from the cells finished so far (of the current configuration),
-    without running anything: the state of a run that is still going or was stopped."""
+    without running anything: the state of a run that is still going or was stopped.
+    `add_wall_seconds` is added to the wall time recorded by earlier parts of the run."""
     from lerobot_phasecure.experiments.tables import write_tables
 
     results = Path(results_dir) / cfg.name
@@ -166,20 +168,43 @@ def collect_results(cfg: ExperimentConfig, results_dir: str | Path = "results") 
     if not done:
         raise FileNotFoundError(f"No finished cells of {cfg.name} under {results}.")
     previous = results / "summary.json"
-    wall = json.loads(previous.read_text())["timing"]["wall_seconds"] if previous.is_file() else float("nan")
+    wall = json.loads(previous.read_text())["timing"]["wall_seconds"] if previous.is_file() else 0.0
+    wall = (wall if wall == wall else 0.0) + add_wall_seconds  # NaN (unknown) counts as 0
     return write_tables(cfg, results, done, selections, wall_seconds=wall, data_seconds=float("nan"))
+
+
+def restrict(cfg: ExperimentConfig, tasks: list[str] | None, conditions: list[str] | None) -> ExperimentConfig:
+    """`cfg` with only some of its tasks and conditions (a part of a run, e.g. one task
+    first). Cell keys do not depend on the rest of the configuration, so the cells a part
+    runs are the cells the whole run would run."""
+    from lerobot_phasecure.experiments.config import ExperimentConfigError
+
+    for name, chosen, known in (("tasks", tasks, cfg.tasks), ("conditions", conditions, cfg.conditions)):
+        unknown = sorted(set(chosen or []) - set(known))
+        if unknown:
+            raise ExperimentConfigError(f"only_{name}: {unknown} not in experiment {cfg.name!r}'s {name} {known}.")
+    return dataclasses.replace(cfg, tasks=[t for t in cfg.tasks if tasks is None or t in tasks],
+                               conditions=[c for c in cfg.conditions if conditions is None or c in conditions])
 
 
 def run_experiment(cfg: ExperimentConfig, results_dir: str | Path = "results", *, workers: int = 2,
                    executor: str = "local", ray_address: str | None = None, work_dir: str | Path = "outputs/experiments",
-                   progress: bool = True) -> dict:
-    """Run (or resume) the whole experiment and write its tables. Returns a summary."""
+                   progress: bool = True, only_tasks: list[str] | None = None,
+                   only_conditions: list[str] | None = None) -> dict:
+    """Run (or resume) the experiment and write its tables. Returns a summary.
+
+    `only_tasks` / `only_conditions` run a part of it; the tables are then written from
+    every finished cell of the whole configuration (`collect_results`)."""
     from lerobot_phasecure.experiments.tables import write_tables
 
     results = Path(results_dir) / cfg.name
     work = Path(work_dir) / cfg.name
     t0 = time.perf_counter()
     atomic_write_text(results / "config.json", json.dumps(cfg.to_dict(), indent=2) + "\n")
+    full = cfg
+    part = only_tasks is not None or only_conditions is not None
+    if part:
+        cfg = restrict(cfg, only_tasks, only_conditions)
     ensure_datasets(cfg, workers)
     t_data = time.perf_counter() - t0
     pool = LocalExecutor(workers) if executor == "local" else RayExecutor(ray_address, workers)
@@ -207,5 +232,6 @@ def run_experiment(cfg: ExperimentConfig, results_dir: str | Path = "results", *
                          "sweep_seed": cfg.sweep_seed}).save(results / "selection" / f"{task}.json")
         done.update(run_cells(condition_cells(cfg, task, dependent=True), cfg, results, work, pool, selections, progress))
     wall = time.perf_counter() - t0
-    summary = write_tables(cfg, results, done, selections, wall_seconds=wall, data_seconds=t_data)
-    return summary
+    if part:
+        return collect_results(full, results_dir, add_wall_seconds=wall)
+    return write_tables(cfg, results, done, selections, wall_seconds=wall, data_seconds=t_data)

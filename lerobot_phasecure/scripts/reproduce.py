@@ -25,6 +25,10 @@ class ReproduceConfig:
     ray_address: str | None = None
     # Only write the tables from the cells finished so far; run nothing.
     tables_only: bool = False
+    # Run only these of the experiment's tasks / conditions (a part of the run; the same
+    # cells as the whole run, so parts add up), e.g. --only_tasks='[libero_object_0]'.
+    only_tasks: list[str] | None = None
+    only_conditions: list[str] | None = None
 
 
 @draccus.wrap()
@@ -41,5 +45,6 @@ def main(cfg: ReproduceConfig) -> None:
         print(f"Tables of the finished cells in {cfg.results_dir}/{experiment.name}/")
         return
     summary = run_experiment(experiment, cfg.results_dir, workers=cfg.workers, executor=cfg.executor,
-                             ray_address=cfg.ray_address, work_dir=cfg.work_dir)
+                             ray_address=cfg.ray_address, work_dir=cfg.work_dir,
+                             only_tasks=cfg.only_tasks, only_conditions=cfg.only_conditions)
     print(f"Results in {cfg.results_dir}/{experiment.name}/ (wall {summary['timing']['wall_seconds'] / 60:.1f} min)")
