@@ -130,11 +130,14 @@ def simulate_demo(
         ep = run_episode(env, policy, reset_seed, stop_on_success=False, stop_when_done=True,
                          action_noise=action_noise, noise_rng=noise)  # fmt: skip
         finished = bool(getattr(policy, "done", False))
-        ok = (not ep.success) if defective else (ep.success_at_end and finished)
+        if defective:  # a quality defect (must_fail False) is kept whatever its outcome
+            ok = not ep.success or not policy.defect.must_fail
+        else:
+            ok = ep.success_at_end and finished
         if ok:
             if defective:
                 gt.update(defect=defect, **policy.defect.ground_truth())
-            gt.update(seed=reset_seed, placement_redraws=env.reset_redraws, rejected_seeds=rejected, length=len(ep))
+            gt.update(success=bool(ep.success), seed=reset_seed, placement_redraws=env.reset_redraws, rejected_seeds=rejected, length=len(ep))
             return ep, gt
         rejected.append(reset_seed)
     kind = "defective episode still succeeded" if defective else "clean expert episode failed"
@@ -144,14 +147,16 @@ def simulate_demo(
     )
 
 
-def check_demo(task: TaskConfig | str, episode_index: int, defective: bool, defect: str = "early_release", seed: int = 0) -> dict:
+def check_demo(task: TaskConfig | str, episode_index: int, defective: bool, defect: str = "early_release", seed: int = 0,
+               defect_params: dict | None = None) -> dict:
     """Simulate one demonstration on its first reset seed and report what the gates check.
 
     Returns a dict: success (LIBERO's check held at any step), success_at_end, finished
     (the expert reached its end), phase_lengths (frames per phase), sequential (phase
     labels never go backwards), tracker_agrees (replaying the recorded observations through
     a fresh PhaseTracker gives the recorded labels), object_lift (the object's highest rise
-    above its start, m) and the defect's ground truth.
+    above its start, m), the defect's ground truth, and the recorded `phase` and `action`
+    arrays. `defect_params` override the defect's parameters (see `make_defect`).
     """
     from lerobot_phasecure.phases import NUM_PHASES  # noqa: PLC0415
     from lerobot_phasecure.testbed.expert import ScriptedExpert  # noqa: PLC0415
@@ -161,7 +166,8 @@ def check_demo(task: TaskConfig | str, episode_index: int, defective: bool, defe
     task = load_task(task) if isinstance(task, str) else task
     policy = ScriptedExpert(task)
     if defective:
-        policy = DefectivePolicy(policy, make_defect(defect, task), np.random.default_rng([seed, episode_index, 0]))
+        policy = DefectivePolicy(policy, make_defect(defect, task, **(defect_params or {})),
+                                 np.random.default_rng([seed, episode_index, 0]))
     ep = run_episode(_env_for(task), policy, demo_seed(seed, episode_index, 0), stop_on_success=False, stop_when_done=True)
     tracker = PhaseTracker(task)
     replay = [int(tracker.update(s)[0]) for s in ep.state]
@@ -174,6 +180,8 @@ def check_demo(task: TaskConfig | str, episode_index: int, defective: bool, defe
         "tracker_agrees": replay == ep.phase.tolist(),
         "object_lift": float(ep.object_pos[:, 2].max() - ep.object_pos[0, 2]),
         "ground_truth": policy.defect.ground_truth() if defective else {},
+        "phase": ep.phase,
+        "action": ep.action,
     }
 
 
