@@ -8,7 +8,7 @@ from lerobot_phasecure.experiments.cells import Cell, cell_key, cell_payload
 from lerobot_phasecure.experiments.config import EXPERIMENTS_DIR, ExperimentConfigError, load_experiment
 
 
-@pytest.mark.parametrize("name", ["paper", "demo", "smoke"])
+@pytest.mark.parametrize("name", ["paper", "demo", "smoke", "distributed"])
 def test_shipped_configs_load(name):
     cfg = load_experiment(name)
     assert cfg.keep <= cfg.num_episodes and cfg.seeds
@@ -62,5 +62,5 @@ def test_a_part_of_the_run_names_only_the_experiments_tasks_and_conditions():
     assert cfg.tasks != part.tasks  # the configuration itself is untouched
     with pytest.raises(ExperimentConfigError, match=r"only_tasks: \['libero_goal_9'\] not in experiment 'paper'"):
         restrict(cfg, ["libero_goal_9"], None)
-    with pytest.raises(ExperimentConfigError, match="only_conditions: \\['sweep_free'\\]"):
-        restrict(cfg, None, ["sweep_free"])
+    with pytest.raises(ExperimentConfigError, match="only_conditions: \\['sweep_free'\\] not in experiment 'demo'"):
+        restrict(load_experiment("demo"), None, ["sweep_free"])
