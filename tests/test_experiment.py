@@ -46,6 +46,18 @@ def test_every_cell_and_table_is_written(smoke):
     assert (results / "main.png").is_file() and (results / "README.md").is_file()
 
 
+def test_detection_table_matches_the_cells_rankings(smoke):
+    cfg, base, _, _ = smoke
+    results = base / "results" / cfg.name
+    detection = pd.read_csv(results / "detection.csv").set_index("strategy")
+    assert list(detection.index) == ["global:gripper_timing", "uniform", "sweep_free", "sweep_free_global",
+                                     "phase_gated", "phase_gated_threshold", "worst_phase", "weighted"]
+    # The same curate call as the cells: the uniform cell's ranking gives the same AUROC.
+    uniform = json.loads((cells_dir(base, cfg) / "uniform__s42.json").read_text())
+    assert detection.loc["uniform", "auroc"] == pytest.approx(uniform["auroc"], abs=1e-3)
+    assert detection.loc["uniform", "defective_kept"] == uniform["defective_kept"]
+
+
 def test_oracle_and_contaminated_are_the_ceiling_and_floor_sets(smoke):
     cfg, base, _, _ = smoke
     truth = json.loads((dataset_dir(cfg) / cfg.tasks[0] / "phasecure_ground_truth.json").read_text())["episodes"]

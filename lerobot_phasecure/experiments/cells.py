@@ -133,6 +133,30 @@ def cell_key(payload: dict) -> str:
     return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()[:16]
 
 
+def curate_cell(root: Path, spec: dict, keep: int, truth) -> tuple[list[int], float | None]:
+    """The episodes a cell trains on, and the detection AUROC of its ranking (None for the
+    oracle and contaminated sets, which are not rankings). `spec` is `curation_spec`'s
+    output; a sweep-free spec is resolved in place to the metrics it chose."""
+    from lerobot_phasecure.curation import curate
+    from lerobot_phasecure.diagnostics import detection_auroc
+
+    if spec.get("episodes") == "clean":
+        return sorted(int(e) for e in truth.index[~truth["defective"].astype(bool)]), None
+    if spec.get("episodes") == "all":
+        return sorted(int(e) for e in truth.index), None
+    if "sweep_free" in spec:  # choose the metrics from the scores alone, then curate
+        from lerobot_phasecure.separation import choose_metrics
+
+        choice = choose_metrics(root, spec.pop("sweep_free"))
+        if spec["strategy"] == "global":
+            spec["metric"] = choice["global_metric"]
+        else:
+            spec["phase_metrics"] = choice["phase_metrics"]
+    result = curate(root, keep=keep, **spec)
+    defective = truth.loc[result.scores["episode_index"], "defective"].to_numpy(dtype=bool)
+    return result.kept_episodes, detection_auroc(result.scores["aggregate"].to_numpy(), defective)
+
+
 def run_cell(payload: dict, work_dir: str) -> dict:
     """Run one cell: choose the episodes, train the policy, evaluate it closed-loop.
 
@@ -140,8 +164,7 @@ def run_cell(payload: dict, work_dir: str) -> dict:
     """
     import numpy as np
 
-    from lerobot_phasecure.curation import curate
-    from lerobot_phasecure.diagnostics import detection_auroc, load_ground_truth
+    from lerobot_phasecure.diagnostics import load_ground_truth
     from lerobot_phasecure.testbed.evaluate import checkpoint_factory, evaluate
     from lerobot_phasecure.training import train_policy
 
@@ -149,24 +172,7 @@ def run_cell(payload: dict, work_dir: str) -> dict:
     root = Path(payload["dataset"]["root"])
     truth = load_ground_truth(root)
     spec = dict(payload["curation"])
-    auroc = None
-    if spec.get("episodes") == "clean":
-        kept = sorted(int(e) for e in truth.index[~truth["defective"].astype(bool)])
-    elif spec.get("episodes") == "all":
-        kept = sorted(int(e) for e in truth.index)
-    else:
-        if "sweep_free" in spec:  # choose the metrics from the scores alone, then curate
-            from lerobot_phasecure.separation import choose_metrics
-
-            choice = choose_metrics(root, spec.pop("sweep_free"))
-            if spec["strategy"] == "global":
-                spec["metric"] = choice["global_metric"]
-            else:
-                spec["phase_metrics"] = choice["phase_metrics"]
-        result = curate(root, keep=payload["keep"], **spec)
-        kept = result.kept_episodes
-        defective = truth.loc[result.scores["episode_index"], "defective"].to_numpy(dtype=bool)
-        auroc = detection_auroc(result.scores["aggregate"].to_numpy(), defective)
+    kept, auroc = curate_cell(root, spec, payload["keep"], truth)
     t_curate = time.perf_counter() - t0
     defective_kept = int(truth.loc[kept, "defective"].astype(bool).sum())
 

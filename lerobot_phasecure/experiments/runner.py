@@ -195,6 +195,7 @@ def run_experiment(cfg: ExperimentConfig, results_dir: str | Path = "results", *
 
     `only_tasks` / `only_conditions` run a part of it; the tables are then written from
     every finished cell of the whole configuration (`collect_results`)."""
+    from lerobot_phasecure.experiments.detection import write_detection
     from lerobot_phasecure.experiments.tables import write_tables
 
     results = Path(results_dir) / cfg.name
@@ -232,6 +233,7 @@ def run_experiment(cfg: ExperimentConfig, results_dir: str | Path = "results", *
                          "sweep_seed": cfg.sweep_seed}).save(results / "selection" / f"{task}.json")
         done.update(run_cells(condition_cells(cfg, task, dependent=True), cfg, results, work, pool, selections, progress))
     wall = time.perf_counter() - t0
+    write_detection(full, results_dir)
     if part:
         return collect_results(full, results_dir, add_wall_seconds=wall)
     return write_tables(cfg, results, done, selections, wall_seconds=wall, data_seconds=t_data)

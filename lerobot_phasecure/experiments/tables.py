@@ -48,7 +48,7 @@ def _md(frame: pd.DataFrame) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _write(results: Path, name: str, frame: pd.DataFrame, title: str, note: str = "") -> str:
+def write_table(results: Path, name: str, frame: pd.DataFrame, title: str, note: str = "") -> str:
     atomic_write_frame(frame, results / f"{name}.csv")
     text = f"## {title}\n\n{note}\n\n{_md(frame)}" if note else f"## {title}\n\n{_md(frame)}"
     atomic_write_text(results / f"{name}.md", text)
@@ -88,32 +88,32 @@ def write_tables(cfg: ExperimentConfig, results: Path, cells: dict, selections: 
             ci_row[task] = f"{vals.mean():.1f} [{lo:.1f}, {hi:.1f}]" if len(vals) > 1 else row[task]
         main_rows.append(row)
         ci_rows.append(ci_row)
-    texts.append(_write(results, "main", pd.DataFrame(main_rows), "Success (%), mean ± std over seeds",
+    texts.append(write_table(results, "main", pd.DataFrame(main_rows), "Success (%), mean ± std over seeds",
                         f"Seeds {cfg.seeds}, {cfg.rollouts} closed-loop rollouts per seed; std with ddof=1."))
-    texts.append(_write(results, "main_bootstrap", pd.DataFrame(ci_rows), "Success (%), mean [95% bootstrap CI over seeds]"))
+    texts.append(write_table(results, "main_bootstrap", pd.DataFrame(ci_rows), "Success (%), mean [95% bootstrap CI over seeds]"))
 
     # Per seed.
     per_seed = runs.pivot_table(index=["task", "condition"], columns="seed", values="success").reset_index()
     per_seed.columns = [f"s{c}" if isinstance(c, (int, np.integer)) else c for c in per_seed.columns]
-    texts.append(_write(results, "per_seed", per_seed.round(1), "Success (%) per seed"))
+    texts.append(write_table(results, "per_seed", per_seed.round(1), "Success (%) per seed"))
 
     # Defective episodes kept and detection AUROC of each curated set (curation does not
     # depend on the training seed, so these are the same for every seed).
     diag = runs.groupby(["task", "condition"]).agg(defective_kept=("defective_kept", "mean"),
                                                     num_kept=("num_kept", "mean"), auroc=("auroc", "mean"),
                                                     success=("success", "mean")).reset_index()
-    texts.append(_write(results, "defective_kept", diag.round(3), "Defective episodes kept and detection AUROC",
+    texts.append(write_table(results, "defective_kept", diag.round(3), "Defective episodes kept and detection AUROC",
                         f"Of {cfg.num_defective} defective episodes in {cfg.num_episodes}; AUROC of the curation "
                         "ranking at telling clean from defective (empty for oracle and contaminated)."))
 
     if selections:
         sel = pd.DataFrame({"phase": PHASE_NAMES, **{t: [f"{s['phase_metrics'][p]} ({100 * s['phase_success'][p]:.0f}%)"
                                                           for p in PHASE_NAMES] for t, s in selections.items()}})
-        texts.append(_write(results, "selection", sel, "Metric selected per phase by the sweep (sweep success)",
+        texts.append(write_table(results, "selection", sel, "Metric selected per phase by the sweep (sweep success)",
                             f"Sweep seed {cfg.sweep_seed}; ties go to the earlier candidate."))
         sweep = frame[frame.condition == "sweep"].pivot_table(index=["task", "phase"], columns="metric",
                                                              values="success").reset_index()
-        texts.append(_write(results, "sweep", sweep.round(1), "Sweep success (%) per phase and metric"))
+        texts.append(write_table(results, "sweep", sweep.round(1), "Sweep success (%) per phase and metric"))
         rows = []
         for task in cfg.tasks:
             a = runs[(runs.task == task) & (runs.condition == "phase_gated")].sort_values("seed")
@@ -124,7 +124,7 @@ def write_tables(cfg: ExperimentConfig, results: Path, cells: dict, selections: 
                              "same_episodes": bool((a["kept"].to_numpy() == b["kept"].to_numpy()).all()),
                              "phase_gated": round(a["success"].mean(), 1), "thresholded": round(b["success"].mean(), 1)})
         if rows:
-            texts.append(_write(results, "threshold", pd.DataFrame(rows), f"Threshold ({cfg.threshold:.0%}) against plain phase-gating"))
+            texts.append(write_table(results, "threshold", pd.DataFrame(rows), f"Threshold ({cfg.threshold:.0%}) against plain phase-gating"))
 
     timing = {
         "wall_seconds": wall_seconds,

@@ -25,6 +25,9 @@ class ReproduceConfig:
     ray_address: str | None = None
     # Only write the tables from the cells finished so far; run nothing.
     tables_only: bool = False
+    # Only generate the datasets (if missing) and write the detection table (each ranking's
+    # AUROC and defective kept, from the ground truth; no training, no rollouts).
+    detection_only: bool = False
     # Run only these of the experiment's tasks / conditions (a part of the run; the same
     # cells as the whole run, so parts add up), e.g. --only_tasks='[libero_object_0]'.
     only_tasks: list[str] | None = None
@@ -40,6 +43,13 @@ def main(cfg: ReproduceConfig) -> None:
     if cfg.executor not in ("local", "ray"):
         raise ValueError(f"Unknown executor {cfg.executor!r}; use local or ray.")
     experiment = load_experiment(cfg.config)
+    if cfg.detection_only:
+        from lerobot_phasecure.experiments.detection import write_detection
+        from lerobot_phasecure.experiments.runner import ensure_datasets
+
+        ensure_datasets(experiment, cfg.workers)
+        print(write_detection(experiment, cfg.results_dir).to_string(index=False))
+        return
     if cfg.tables_only:
         collect_results(experiment, cfg.results_dir)
         print(f"Tables of the finished cells in {cfg.results_dir}/{experiment.name}/")

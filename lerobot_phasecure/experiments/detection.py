@@ -1,0 +1,77 @@
+"""The detection study: how well each strategy's ranking finds the defective episodes,
+from the datasets and their ground truth alone (no training, no rollouts).
+
+For every task of an experiment and every curation condition that ranks episodes, the
+same `curate` call a cell makes; the ranking's detection AUROC and how many defective
+episodes the kept set still holds. Seconds per dataset, so it runs before any cell and
+answers the dilution question (does averaging over phases wash out a one-phase signal?)
+for a new defect before hours of rollouts are spent on it.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from pathlib import Path
+
+import pandas as pd
+
+from lerobot_phasecure.experiments.cells import Cell, curate_cell, curation_spec, dataset_dir
+from lerobot_phasecure.experiments.config import ExperimentConfig
+
+log = logging.getLogger(__name__)
+# Conditions whose curation is a ranking, in table order; the selection-dependent ones
+# only where the task's sweep has written its selection.
+RANKING = ("uniform", "sweep_free", "sweep_free_global", "phase_gated", "phase_gated_threshold", "worst_phase",
+           "weighted")
+NEEDS_SELECTION = ("phase_gated", "phase_gated_threshold", "worst_phase", "weighted")
+
+
+def _selection(results: Path, task: str) -> dict | None:
+    path = results / "selection" / f"{task}.json"
+    return json.loads(path.read_text()) if path.is_file() else None
+
+
+def detection_frame(cfg: ExperimentConfig, results: Path) -> pd.DataFrame:
+    """One row per (task, strategy): AUROC, defective kept, and the metrics it used."""
+    from lerobot_phasecure.diagnostics import load_ground_truth
+
+    rows = []
+    for task in cfg.tasks:
+        root = dataset_dir(cfg) / task
+        truth = load_ground_truth(root)
+        if truth is None:
+            log.warning("detection: no dataset with ground truth at %s yet; %s left out.", root, task)
+            continue
+        selection = _selection(results, task)
+        conditions = [f"global:{m}" for m in cfg.candidates] + [
+            c for c in RANKING if c not in NEEDS_SELECTION or selection is not None
+        ]
+        for condition in conditions:
+            spec = curation_spec(Cell(task, condition, cfg.sweep_seed), cfg, selection)
+            kept, auroc = curate_cell(root, spec, cfg.keep, truth)
+            used = spec.get("phase_metrics") or spec.get("metric")
+            rows.append({
+                "task": task,
+                "defect": cfg.defect,
+                "strategy": condition,
+                "aggregate": spec.get("aggregate", "mean" if spec["strategy"] != "global" else ""),
+                "metrics": json.dumps(used) if isinstance(used, dict) else used,
+                "auroc": round(float(auroc), 3),
+                "defective_kept": int(truth.loc[kept, "defective"].astype(bool).sum()),
+                "of_defective": int(truth["defective"].astype(bool).sum()),
+            })  # fmt: skip
+    return pd.DataFrame(rows)
+
+
+def write_detection(cfg: ExperimentConfig, results_dir: str | Path = "results") -> pd.DataFrame:
+    """Write `results/<name>/detection.{md,csv}` and return the table."""
+    from lerobot_phasecure.experiments.tables import write_table
+
+    results = Path(results_dir) / cfg.name
+    frame = detection_frame(cfg, results)
+    write_table(results, "detection", frame,
+           f"Detection of {cfg.defect} by each ranking (no training; keep {cfg.keep} of {cfg.num_episodes})",
+           "AUROC: probability that a clean episode ranks above a defective one. Selection-dependent rows "
+           "use the sweep's selection file and appear once the task's sweep has finished.")  # fmt: skip
+    return frame
