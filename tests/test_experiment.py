@@ -51,7 +51,9 @@ def test_detection_table_matches_the_cells_rankings(smoke):
     results = base / "results" / cfg.name
     detection = pd.read_csv(results / "detection.csv").set_index("strategy")
     assert list(detection.index) == ["global:gripper_timing", "uniform", "sweep_free", "sweep_free_global",
-                                     "phase_gated", "phase_gated_threshold", "worst_phase", "weighted"]
+                                     "phase_gated", "phase_gated_threshold", "worst_phase", "weighted",
+                                     "sweep_free", "sweep_free", "label_best", "label_best", "label_best"]
+    assert detection.loc["label_best", "aggregate"].tolist() == ["mean", "worst_phase", "weighted"]
     # The same curate call as the cells: the uniform cell's ranking gives the same AUROC.
     uniform = json.loads((cells_dir(base, cfg) / "uniform__s42.json").read_text())
     assert detection.loc["uniform", "auroc"] == pytest.approx(uniform["auroc"], abs=1e-3)

@@ -47,21 +47,45 @@ def detection_frame(cfg: ExperimentConfig, results: Path) -> pd.DataFrame:
         conditions = [f"global:{m}" for m in cfg.candidates] + [
             c for c in RANKING if c not in NEEDS_SELECTION or selection is not None
         ]
-        for condition in conditions:
-            spec = curation_spec(Cell(task, condition, cfg.sweep_seed), cfg, selection)
+        specs = [(c, curation_spec(Cell(task, c, cfg.sweep_seed), cfg, selection)) for c in conditions]
+        # The label-free choice under the other aggregations, and, as the upper bound of
+        # any per-phase choice, the metric that detects best in each phase by the labels
+        # (an analysis, never a curation strategy).
+        for aggregate in ("worst_phase", "weighted"):
+            specs.append(("sweep_free", {**curation_spec(Cell(task, "sweep_free", 0), cfg, None), "aggregate": aggregate}))
+        best = _best_per_phase(root, cfg, truth)
+        for aggregate in ("mean", "worst_phase", "weighted"):
+            specs.append(("label_best", {"strategy": "phase_gated", "phase_metrics": best, "aggregate": aggregate}))
+        for condition, spec in specs:
             kept, auroc = curate_cell(root, spec, cfg.keep, truth)
-            used = spec.get("phase_metrics") or spec.get("metric")
-            rows.append({
-                "task": task,
-                "defect": cfg.defect,
-                "strategy": condition,
-                "aggregate": spec.get("aggregate", "mean" if spec["strategy"] != "global" else ""),
-                "metrics": json.dumps(used) if isinstance(used, dict) else used,
-                "auroc": round(float(auroc), 3),
-                "defective_kept": int(truth.loc[kept, "defective"].astype(bool).sum()),
-                "of_defective": int(truth["defective"].astype(bool).sum()),
-            })  # fmt: skip
+            rows.append(_row(task, cfg, condition, spec, kept, auroc, truth))
     return pd.DataFrame(rows)
+
+
+def _best_per_phase(root: Path, cfg: ExperimentConfig, truth) -> dict[str, str]:
+    """Per phase, the candidate whose single-phase ranking has the highest AUROC."""
+    from lerobot_phasecure.phases import PHASE_NAMES
+
+    best = {}
+    for phase in PHASE_NAMES:
+        aurocs = {m: curate_cell(root, {"strategy": "global", "metric": m, "phase": phase}, cfg.keep, truth)[1]
+                  for m in cfg.candidates}
+        best[phase] = max(cfg.candidates, key=lambda m: (aurocs[m], -cfg.candidates.index(m)))
+    return best
+
+
+def _row(task, cfg, condition, spec, kept, auroc, truth) -> dict:
+    used = spec.get("phase_metrics") or spec.get("metric")
+    return {
+        "task": task,
+        "defect": cfg.defect,
+        "strategy": condition,
+        "aggregate": spec.get("aggregate", "mean" if spec["strategy"] != "global" else ""),
+        "metrics": json.dumps(used) if isinstance(used, dict) else used,
+        "auroc": round(float(auroc), 3),
+        "defective_kept": int(truth.loc[kept, "defective"].astype(bool).sum()),
+        "of_defective": int(truth["defective"].astype(bool).sum()),
+    }
 
 
 def write_detection(cfg: ExperimentConfig, results_dir: str | Path = "results") -> pd.DataFrame:
@@ -73,5 +97,7 @@ def write_detection(cfg: ExperimentConfig, results_dir: str | Path = "results") 
     write_table(results, "detection", frame,
            f"Detection of {cfg.defect} by each ranking (no training; keep {cfg.keep} of {cfg.num_episodes})",
            "AUROC: probability that a clean episode ranks above a defective one. Selection-dependent rows "
-           "use the sweep's selection file and appear once the task's sweep has finished.")  # fmt: skip
+           "use the sweep's selection file and appear once the task's sweep has finished. `label_best` is an "
+           "analysis, not a strategy: per phase the metric whose ranking detects best by the ground truth, "
+           "the upper bound of any per-phase metric choice.")  # fmt: skip
     return frame
