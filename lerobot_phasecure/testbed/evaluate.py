@@ -178,8 +178,14 @@ def expert_factory(task: TaskConfig):
 
 
 def _load_checkpoint(path: str, device: str):
+    import torch  # noqa: PLC0415
+
     from lerobot_phasecure.policies.checkpoint_policy import CheckpointPolicy  # noqa: PLC0415
 
+    # One frame at a time is far too little work for intra-op threads: with two threads
+    # on a busy 2-core machine a step took 2.7-7.8 ms against 0.22 ms with one, and the
+    # actions were bitwise equal (measured on a trained checkpoint, 300 frames).
+    torch.set_num_threads(1)
     return CheckpointPolicy(path, device=device)
 
 
