@@ -65,8 +65,8 @@ def test_unknown_task_name_lists_the_available_ones():
 def test_generate_rejects_bad_counts_and_defects_before_simulating(tmp_path):
     with pytest.raises(ValueError, match="num_defective=81 must lie between 0 and num_episodes=80"):
         generate(GenerateConfig(num_defective=81, output_dir=str(tmp_path)))
-    with pytest.raises(ValueError, match="Unknown defect 'tremor'"):
-        generate(GenerateConfig(defect="tremor", output_dir=str(tmp_path)))
+    with pytest.raises(ValueError, match="Unknown defect 'wobble'"):
+        generate(GenerateConfig(defect="wobble", output_dir=str(tmp_path)))
     with pytest.raises(TaskConfigError):
         generate(GenerateConfig(tasks=["no_such_task"], output_dir=str(tmp_path)))
     assert not any(tmp_path.iterdir())
