@@ -18,13 +18,13 @@ import pandas as pd
 
 from lerobot_phasecure.experiments.cells import Cell, curate_cell, curation_spec, dataset_dir
 from lerobot_phasecure.experiments.config import ExperimentConfig
+from lerobot_phasecure.experiments.runner import SELECTION_DEPENDENT
 
 log = logging.getLogger(__name__)
 # Conditions whose curation is a ranking, in table order; the selection-dependent ones
 # only where the task's sweep has written its selection.
 RANKING = ("uniform", "sweep_free", "sweep_free_global", "phase_gated", "phase_gated_threshold", "worst_phase",
            "weighted")
-NEEDS_SELECTION = ("phase_gated", "phase_gated_threshold", "worst_phase", "weighted")
 
 
 def _selection(results: Path, task: str) -> dict | None:
@@ -45,7 +45,7 @@ def detection_frame(cfg: ExperimentConfig, results: Path) -> pd.DataFrame:
             continue
         selection = _selection(results, task)
         conditions = [f"global:{m}" for m in cfg.candidates] + [
-            c for c in RANKING if c not in NEEDS_SELECTION or selection is not None
+            c for c in RANKING if c not in SELECTION_DEPENDENT or selection is not None
         ]
         specs = [(c, curation_spec(Cell(task, c, cfg.sweep_seed), cfg, selection)) for c in conditions]
         # The label-free choice under the other aggregations, and, as the upper bound of
