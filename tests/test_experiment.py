@@ -38,7 +38,7 @@ def test_every_cell_and_table_is_written(smoke):
     assert labels == sorted(["oracle__s42", "global__s42", "uniform__s42", "phase_gated__s42",
                              "phase_gated_threshold__s42", "contaminated__s42"]
                             + [f"sweep__{p}__gripper_timing__s42" for p in ("PREGRASP", "DESCEND", "LIFT", "TRANSPORT")])
-    for table in ("main", "main_bootstrap", "per_seed", "defective_kept", "selection", "sweep", "threshold"):
+    for table in ("main", "main_bootstrap", "per_seed", "paired", "defective_kept", "selection", "sweep", "threshold"):
         assert (results / f"{table}.md").is_file() and (results / f"{table}.csv").is_file(), table
     main = pd.read_csv(results / "main.csv")
     assert set(main["condition"]) == set(cfg.conditions)

@@ -27,6 +27,51 @@ def bootstrap_ci(values: np.ndarray, *, draws: int = 10_000, level: float = 0.95
     return float(lo), float(hi)
 
 
+# Paired comparisons (A against B on the same task and seed): the questions the
+# experiments ask. Pairs whose conditions a configuration lacks are left out.
+PAIRS = (
+    ("phase_gated", "uniform"), ("phase_gated", "global"), ("uniform", "global"),
+    ("phase_gated_threshold", "phase_gated"), ("worst_phase", "phase_gated"), ("weighted", "phase_gated"),
+    ("sweep_free", "phase_gated"), ("sweep_free", "uniform"), ("sweep_free_global", "global"),
+    ("phase_gated", "contaminated"), ("uniform", "contaminated"), ("global", "contaminated"),
+)
+
+
+def paired_frame(runs: pd.DataFrame, tasks: list[str], pairs=PAIRS) -> pd.DataFrame:
+    """Per task (and over all tasks) and pair (A, B): the mean of A - B over the seeds both
+    ran, its paired bootstrap interval, the seeds A wins / ties / loses, and whether the
+    two curated sets are the same episodes (then the difference is training noise only)."""
+    rows = []
+    for a, b in pairs:
+        pooled, same_all, contributing = [], [], 0
+        for task in [*tasks, None]:
+            if task is None:  # pooled over tasks, only where more than one task has the pair
+                diffs, same = np.asarray(pooled), same_all
+                if contributing < 2:
+                    continue
+            else:
+                sub = runs[runs.task == task]
+                left = sub[sub.condition == a].set_index("seed")
+                right = sub[sub.condition == b].set_index("seed")
+                seeds = sorted(set(left.index) & set(right.index))
+                if not seeds:
+                    continue
+                diffs = left.loc[seeds, "success"].to_numpy() - right.loc[seeds, "success"].to_numpy()
+                same = [left.loc[s, "kept"] == right.loc[s, "kept"] for s in seeds]
+                pooled.extend(diffs)
+                same_all.extend(same)
+                contributing += 1
+            if len(diffs) == 0:
+                continue
+            lo, hi = bootstrap_ci(diffs)
+            rows.append({"task": task or "all tasks", "a": a, "b": b, "seeds": len(diffs),
+                         "mean_a_minus_b": round(float(diffs.mean()), 1),
+                         "ci_low": round(lo, 1), "ci_high": round(hi, 1),
+                         "wins": int((diffs > 0).sum()), "ties": int((diffs == 0).sum()),
+                         "losses": int((diffs < 0).sum()), "same_episodes": bool(all(same))})
+    return pd.DataFrame(rows)
+
+
 def results_frame(results: dict) -> pd.DataFrame:
     rows = []
     for cell, r in results.items():
@@ -96,6 +141,14 @@ def write_tables(cfg: ExperimentConfig, results: Path, cells: dict, selections: 
     per_seed = runs.pivot_table(index=["task", "condition"], columns="seed", values="success").reset_index()
     per_seed.columns = [f"s{c}" if isinstance(c, (int, np.integer)) else c for c in per_seed.columns]
     texts.append(write_table(results, "per_seed", per_seed.round(1), "Success (%) per seed"))
+
+    paired = paired_frame(runs, cfg.tasks)
+    if len(paired):
+        texts.append(write_table(results, "paired", paired, "Paired differences in success (points), A - B, same seeds",
+                            "Per task over the seeds both conditions finished, and over every (task, seed) pair "
+                            "(`all tasks`); 95% percentile bootstrap interval of the mean difference; wins / ties / "
+                            "losses count seeds. `same_episodes`: the two conditions kept the same episodes on "
+                            "every seed, so their difference is not the curation's."))
 
     # Defective episodes kept and detection AUROC of each curated set (curation does not
     # depend on the training seed, so these are the same for every seed).

@@ -1,0 +1,41 @@
+"""The experiment tables' statistics, on hand-made cell results with known answers."""
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from lerobot_phasecure.experiments.tables import bootstrap_ci, paired_frame
+
+
+def runs(rows):
+    return pd.DataFrame([{"task": t, "condition": c, "seed": s, "success": v, "kept": tuple(k)}
+                         for t, c, s, v, k in rows])
+
+
+def test_bootstrap_interval_brackets_the_mean_and_is_empty_for_one_seed():
+    lo, hi = bootstrap_ci(np.array([10.0, 20.0, 30.0, 40.0, 50.0]))
+    assert lo < 30.0 < hi and 10.0 <= lo and hi <= 50.0
+    assert bootstrap_ci(np.array([7.0, 7.0, 7.0])) == (7.0, 7.0)
+    assert all(np.isnan(bootstrap_ci(np.array([5.0]))))
+
+
+def test_paired_differences_use_only_the_seeds_both_conditions_ran():
+    frame = runs([
+        ("t1", "phase_gated", 42, 100.0, [1, 2]), ("t1", "uniform", 42, 70.0, [1, 3]),
+        ("t1", "phase_gated", 0, 50.0, [1, 2]), ("t1", "uniform", 0, 50.0, [1, 3]),
+        ("t1", "phase_gated", 7, 40.0, [1, 2]), ("t1", "uniform", 7, 60.0, [1, 3]),
+        ("t1", "phase_gated", 1, 90.0, [1, 2]),  # uniform did not run seed 1: left out
+        ("t2", "phase_gated", 42, 80.0, [4]), ("t2", "uniform", 42, 80.0, [4]),
+        ("t1", "contaminated", 42, 20.0, [1, 2, 3]),
+    ])
+    table = paired_frame(frame, ["t1", "t2"], pairs=(("phase_gated", "uniform"), ("weighted", "uniform"), ("phase_gated", "contaminated")))
+    t1 = table[table.task == "t1"].iloc[0]
+    assert (t1.seeds, t1.wins, t1.ties, t1.losses) == (3, 1, 1, 1)
+    assert t1.mean_a_minus_b == pytest.approx((30.0 + 0.0 - 20.0) / 3, abs=0.05)
+    assert t1.ci_low <= t1.mean_a_minus_b <= t1.ci_high and not t1.same_episodes
+    t2 = table[table.task == "t2"].iloc[0]
+    assert t2.same_episodes and t2.mean_a_minus_b == 0.0
+    pooled = table[table.task == "all tasks"].iloc[0]
+    assert (table.task == "all tasks").sum() == 1  # only the pair that two tasks ran is pooled
+    assert pooled.seeds == 4 and pooled.mean_a_minus_b == pytest.approx(10.0 / 4, abs=0.05)
+    assert not (table.a == "weighted").any()  # a condition that never ran has no row
