@@ -58,6 +58,10 @@ def test_detection_table_matches_the_cells_rankings(smoke):
     uniform = json.loads((cells_dir(base, cfg) / "uniform__s42.json").read_text())
     assert detection.loc["uniform", "auroc"] == pytest.approx(uniform["auroc"], abs=1e-3)
     assert detection.loc["uniform", "defective_kept"] == uniform["defective_kept"]
+    choice = pd.read_csv(results / "metric_choice.csv")
+    selection = json.loads((results / "selection" / f"{cfg.tasks[0]}.json").read_text())["phase_metrics"]
+    assert dict(zip(choice["phase"], choice["sweep"])) == selection
+    assert choice["sweep_free_agrees"].all()  # one candidate: every choice is the same metric
 
 
 def test_oracle_and_contaminated_are_the_ceiling_and_floor_sets(smoke):

@@ -1,5 +1,7 @@
 """The experiment tables' statistics, on hand-made cell results with known answers."""
 
+import json
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -39,3 +41,20 @@ def test_paired_differences_use_only_the_seeds_both_conditions_ran():
     assert (table.task == "all tasks").sum() == 1  # only the pair that two tasks ran is pooled
     assert pooled.seeds == 4 and pooled.mean_a_minus_b == pytest.approx(10.0 / 4, abs=0.05)
     assert not (table.a == "weighted").any()  # a condition that never ran has no row
+
+
+def test_metric_choice_compares_the_sweep_with_the_sweep_free_choice():
+    from lerobot_phasecure.experiments.detection import choice_frame
+
+    sweep = {"PREGRASP": "knn_distance", "DESCEND": "smoothness", "LIFT": "gripper_timing", "TRANSPORT": "gripper_timing"}
+    free = {**sweep, "DESCEND": "isolation_forest"}
+    rows = [("phase_gated", "mean", sweep), ("sweep_free", "mean", free), ("sweep_free", "worst_phase", sweep),
+            ("label_best", "mean", sweep)]
+    detection = pd.DataFrame([{"task": "t", "strategy": s, "aggregate": a, "metrics": json.dumps(m)} for s, a, m in rows]
+                             + [{"task": "u", "strategy": "sweep_free", "aggregate": "mean", "metrics": json.dumps(free)}])
+    choice = choice_frame(detection)
+    t = choice[choice.task == "t"].set_index("phase")
+    assert t["sweep_free_agrees"].tolist() == [True, False, True, True]
+    assert t.loc["DESCEND", "sweep_free"] == "isolation_forest" and t.loc["DESCEND", "sweep"] == "smoothness"
+    u = choice[choice.task == "u"]  # no sweep yet: nothing to agree with
+    assert (u["sweep"] == "").all() and u["sweep_free_agrees"].isna().all()

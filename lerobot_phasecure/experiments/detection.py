@@ -88,6 +88,26 @@ def _row(task, cfg, condition, spec, kept, auroc, truth) -> dict:
     }
 
 
+def choice_frame(detection: pd.DataFrame) -> pd.DataFrame:
+    """Per task and phase: the metric the sweep chose, the sweep-free choice, the label-best
+    metric, and whether the first two agree (the sweep column empty until the task's sweep
+    has finished)."""
+    from lerobot_phasecure.phases import PHASE_NAMES
+
+    def chosen(task, strategy):
+        rows = detection[(detection["task"] == task) & (detection["strategy"] == strategy) & (detection["aggregate"] == "mean")]
+        return json.loads(rows.iloc[0]["metrics"]) if len(rows) else None
+
+    rows = []
+    for task in detection["task"].unique():
+        sweep, free, best = chosen(task, "phase_gated"), chosen(task, "sweep_free"), chosen(task, "label_best")
+        for phase in PHASE_NAMES:
+            rows.append({"task": task, "phase": phase, "sweep": sweep[phase] if sweep else "",
+                         "sweep_free": free[phase] if free else "", "label_best": best[phase] if best else "",
+                         "sweep_free_agrees": (free[phase] == sweep[phase]) if sweep and free else None})
+    return pd.DataFrame(rows)
+
+
 def write_detection(cfg: ExperimentConfig, results_dir: str | Path = "results") -> pd.DataFrame:
     """Write `results/<name>/detection.{md,csv}` and return the table."""
     from lerobot_phasecure.experiments.tables import write_table
@@ -100,4 +120,10 @@ def write_detection(cfg: ExperimentConfig, results_dir: str | Path = "results") 
            "use the sweep's selection file and appear once the task's sweep has finished. `label_best` is an "
            "analysis, not a strategy: per phase the metric whose ranking detects best by the ground truth, "
            "the upper bound of any per-phase metric choice.")  # fmt: skip
+    if len(frame):
+        write_table(results, "metric_choice", choice_frame(frame),
+               "Metric per phase: the sweep's choice, the sweep-free choice, the best by the labels",
+               "`sweep`: best closed-loop success of the per-phase sweep (the selection file); `sweep_free`: "
+               "the highest gap statistic of the scores alone; `label_best`: the highest single-phase AUROC by "
+               "the ground truth (an analysis, not a strategy).")  # fmt: skip
     return frame
