@@ -43,7 +43,7 @@ def test_every_cell_and_table_is_written(smoke):
     main = pd.read_csv(results / "main.csv")
     assert set(main["condition"]) == set(cfg.conditions)
     assert summary["timing"]["cells"] == 10 and summary["timing"]["env_steps"] > 0
-    assert (results / "main.png").is_file() and (results / "README.md").is_file()
+    assert (results / "main.png").is_file() and (results / "paired.png").is_file() and (results / "README.md").is_file()
 
 
 def test_detection_table_matches_the_cells_rankings(smoke):

@@ -149,6 +149,7 @@ def write_tables(cfg: ExperimentConfig, results: Path, cells: dict, selections: 
                             "(`all tasks`); 95% percentile bootstrap interval of the mean difference; wins / ties / "
                             "losses count seeds. `same_episodes`: the two conditions kept the same episodes on "
                             "every seed, so their difference is not the curation's."))
+        _plot_paired(results, paired)
 
     # Defective episodes kept and detection AUROC of each curated set (curation does not
     # depend on the training seed, so these are the same for every seed).
@@ -224,4 +225,31 @@ def _plot(results: Path, runs: pd.DataFrame, cfg: ExperimentConfig, conditions: 
         ax.set_ylabel("success (%)")
     fig.tight_layout()
     fig.savefig(results / "main.png", dpi=100)
+    plt.close(fig)
+
+
+def _plot_paired(results: Path, paired: pd.DataFrame) -> None:
+    """Forest plot of the paired differences: one row per pair, one marker per task."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    labels = list(dict.fromkeys(f"{a} - {b}" for a, b in zip(paired["a"], paired["b"])))
+    tasks = list(dict.fromkeys(paired["task"]))
+    fig, ax = plt.subplots(figsize=(7, 0.45 * len(labels) + 1.2))
+    for j, task in enumerate(tasks):
+        sub = paired[paired["task"] == task]
+        y = [labels.index(f"{a} - {b}") + (j - (len(tasks) - 1) / 2) * 0.8 / max(len(tasks), 1)
+             for a, b in zip(sub["a"], sub["b"])]
+        x = sub["mean_a_minus_b"].to_numpy()
+        err = [x - sub["ci_low"].to_numpy(), sub["ci_high"].to_numpy() - x]
+        ax.errorbar(x, y, xerr=err, fmt="o", ms=4, capsize=2, label=task)
+    ax.axvline(0, color="k", lw=0.8)
+    ax.set_yticks(range(len(labels)), labels, fontsize=7)
+    ax.invert_yaxis()
+    ax.set_xlabel("success difference, points (95% paired bootstrap CI)")
+    ax.legend(fontsize=7, loc="best")
+    fig.tight_layout()
+    fig.savefig(results / "paired.png", dpi=100)
     plt.close(fig)
