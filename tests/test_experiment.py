@@ -117,6 +117,9 @@ def test_results_notebook_draws_the_tables(smoke):
         del os.environ["PHASECURE_RESULTS"]
     outputs = "".join(o.get("text", "") for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", []))
     assert f"{cfg.name}: 10 cells" in outputs
+    tables = "".join(o.get("data", {}).get("text/plain", "") for c in nb.cells if c.cell_type == "code"
+                     for o in c.get("outputs", []))
+    assert "mean_a_minus_b" in tables and "phase_gated" in tables  # the paired differences were drawn
     assert any(o.get("output_type") == "display_data" and "image/png" in o.get("data", {})
                for c in nb.cells for o in c.get("outputs", []))
 
