@@ -4,6 +4,7 @@ the experiments) calls to score a dataset's episodes and choose which to keep.""
 from __future__ import annotations
 
 import json
+import logging
 import weakref
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -42,6 +43,8 @@ from lerobot_phasecure.strategies import (
     segment_name,
     select_top,
 )
+
+log = logging.getLogger(__name__)
 
 CHUNK_SIZE = 1024
 ALL_SEGMENTS: tuple[Phase | None, ...] = (None, *Phase)
@@ -233,6 +236,14 @@ def curate(
     for (phase, name), values in scores.items():
         table[score_column(phase, name)] = values
         table[rank_column(phase, name)] = rank_normalise(values)
+    # A metric that scores every episode alike in its segment (gripper timing where the
+    # gripper never moves) ranks nothing there: say so, it is easy to select by accident.
+    flat = [f"{segment_name(p)}.{m}" for p, m in plan.assignments
+            if np.allclose(scores[(p, m)], scores[(p, m)][0], rtol=0, atol=1e-12, equal_nan=True)]
+    if flat:  # uniform uses one metric everywhere by design: a note, not a warning
+        log.log(logging.INFO if plan.strategy == "uniform" else logging.WARNING, "%s: every episode has the same score, so %s rank nothing and the other segments "
+                    "decide; choose another metric there.", ", ".join(flat),
+                    "they" if len(flat) > 1 else "it")
     ranks = np.stack([table[rank_column(p, m)] for p, m in plan.assignments], axis=1)
     # weighted: each phase counts by how cleanly its scores split into two groups.
     weights = np.array([separation(scores[a]) for a in plan.assignments]) if plan.aggregate == "weighted" else None
@@ -248,6 +259,7 @@ def curate(
 
     settings = {
         **plan.describe(),
+        "no_signal": flat,
         "weights": None if weights is None else {segment_name(p): float(w) for (p, _), w in zip(plan.assignments, weights)},
         "metric": metric,
         "phase_metrics": {segment_name(p): m for p, m in plan.assignments} if strategy == "phase_gated" else None,

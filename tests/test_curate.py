@@ -138,3 +138,14 @@ def test_global_on_one_phase_scores_that_phase_alone(batch):
         curate(batch, "uniform", metric="gripper_timing", phase="LIFT")
     with pytest.raises(CurationConfigError, match="keep=99 is more than the 24 episodes"):
         curate(batch, "global", metric="gripper_timing", keep=99)
+
+
+def test_a_metric_that_scores_every_episode_alike_is_named(batch, caplog):
+    # Gripper timing before the grasp: the gripper never moves, every episode ties.
+    pregrasp = curate(batch, "global", metric="gripper_timing", phase="PREGRASP").scores
+    assert pregrasp["score.PREGRASP.gripper_timing"].nunique() == 1
+    with caplog.at_level("WARNING", logger="lerobot_phasecure.curation"):
+        result = curate(batch, "phase_gated", phase_metrics={**SELECTION, "PREGRASP": "gripper_timing"})
+    assert result.settings["no_signal"] == ["PREGRASP.gripper_timing"]
+    assert "PREGRASP.gripper_timing: every episode has the same score" in caplog.text
+    assert curate(batch, "phase_gated", phase_metrics=SELECTION).settings["no_signal"] == []
