@@ -41,34 +41,29 @@ def paired_frame(runs: pd.DataFrame, tasks: list[str], pairs=PAIRS) -> pd.DataFr
     """Per task (and over all tasks) and pair (A, B): the mean of A - B over the seeds both
     ran, its paired bootstrap interval, the seeds A wins / ties / loses, and whether the
     two curated sets are the same episodes (then the difference is training noise only)."""
+
+    def row(task, a, b, diffs, same):
+        diffs = np.asarray(diffs)
+        lo, hi = bootstrap_ci(diffs)
+        return {"task": task, "a": a, "b": b, "seeds": len(diffs), "mean_a_minus_b": round(float(diffs.mean()), 1),
+                "ci_low": round(lo, 1), "ci_high": round(hi, 1), "wins": int((diffs > 0).sum()),
+                "ties": int((diffs == 0).sum()), "losses": int((diffs < 0).sum()), "same_episodes": bool(all(same))}
+
     rows = []
     for a, b in pairs:
-        pooled, same_all, contributing = [], [], 0
-        for task in [*tasks, None]:
-            if task is None:  # pooled over tasks, only where more than one task has the pair
-                diffs, same = np.asarray(pooled), same_all
-                if contributing < 2:
-                    continue
-            else:
-                sub = runs[runs.task == task]
-                left = sub[sub.condition == a].set_index("seed")
-                right = sub[sub.condition == b].set_index("seed")
-                seeds = sorted(set(left.index) & set(right.index))
-                if not seeds:
-                    continue
+        per_task = []
+        for task in tasks:
+            sub = runs[runs.task == task]
+            left, right = sub[sub.condition == a].set_index("seed"), sub[sub.condition == b].set_index("seed")
+            seeds = sorted(set(left.index) & set(right.index))
+            if seeds:
                 diffs = left.loc[seeds, "success"].to_numpy() - right.loc[seeds, "success"].to_numpy()
                 same = [left.loc[s, "kept"] == right.loc[s, "kept"] for s in seeds]
-                pooled.extend(diffs)
-                same_all.extend(same)
-                contributing += 1
-            if len(diffs) == 0:
-                continue
-            lo, hi = bootstrap_ci(diffs)
-            rows.append({"task": task or "all tasks", "a": a, "b": b, "seeds": len(diffs),
-                         "mean_a_minus_b": round(float(diffs.mean()), 1),
-                         "ci_low": round(lo, 1), "ci_high": round(hi, 1),
-                         "wins": int((diffs > 0).sum()), "ties": int((diffs == 0).sum()),
-                         "losses": int((diffs < 0).sum()), "same_episodes": bool(all(same))})
+                per_task.append(row(task, a, b, diffs, same) | {"_diffs": list(diffs), "_same": same})
+        if len(per_task) > 1:  # pooled over tasks, only where more than one task has the pair
+            per_task.append(row("all tasks", a, b, [d for r in per_task for d in r["_diffs"]],
+                                [x for r in per_task for x in r["_same"]]))
+        rows += [{k: v for k, v in r.items() if not k.startswith("_")} for r in per_task]
     return pd.DataFrame(rows)
 
 
