@@ -159,3 +159,35 @@ def test_tables_only_rebuilds_tables_from_finished_cells(smoke):
     summary = collect_results(cfg, base / "results")
     assert summary["timing"]["cells"] == 9
     assert "uniform" not in pd.read_csv(results / "main.csv")["condition"].tolist()
+
+
+def test_a_cell_doing_another_cells_work_is_not_run_again(smoke):
+    import dataclasses
+
+    cfg, base, _, _ = smoke
+    cells = cells_dir(base, cfg)
+    original = json.loads((cells / "global__s42.json").read_text())
+    metric = original["curation"]["metric"]
+    both = dataclasses.replace(cfg, conditions=[*cfg.conditions, "global_candidates"], candidates=[metric])
+    twin_path = cells / f"global-{metric}__s42.json"
+
+    # Finished under one name: written for the other without running anything.
+    before = (cells / "global__s42.json").stat().st_mtime_ns
+    t0 = time.perf_counter()
+    run_experiment(both, base / "results", workers=1, work_dir=base / "work", progress=False,
+                   only_conditions=["global_candidates"])
+    assert time.perf_counter() - t0 < 30, "the twin cell was trained and evaluated again"
+    twin = json.loads(twin_path.read_text())
+    assert (cells / "global__s42.json").stat().st_mtime_ns == before
+    assert twin["same_work_as"] == "global" and twin["condition"] == f"global:{metric}"
+    assert twin["kept_episodes"] == original["kept_episodes"] and twin["success_rate"] == original["success_rate"]
+    assert twin["key"] != original["key"]
+
+    # Neither finished: one run, both written.
+    (cells / "global__s42.json").unlink()
+    twin_path.unlink()
+    run_experiment(both, base / "results", workers=1, work_dir=base / "work", progress=False,
+                   only_conditions=["global", "global_candidates"])
+    first, second = (json.loads(p.read_text()) for p in (cells / "global__s42.json", twin_path))
+    assert "same_work_as" not in first and second["same_work_as"] == "global"
+    assert second["kept_episodes"] == first["kept_episodes"] == original["kept_episodes"]

@@ -101,11 +101,43 @@ def _run_and_store(payload: dict, work_dir: str, path: str) -> dict:
     return result
 
 
+def work_key(payload: dict) -> str:
+    """What a cell computes, whatever its condition is called: two cells with the same
+    work key (e.g. `global` and `global:<its metric>`) train and evaluate the same thing."""
+    return cell_key({**payload, "cell": {k: v for k, v in payload["cell"].items() if k != "condition"}})
+
+
+def finished_by_work(results: Path, tasks: set[str]) -> dict[str, dict]:
+    """The finished cells of `tasks` on disk, by work key."""
+    found = {}
+    for task in sorted(tasks):
+        for path in sorted((results / "cells" / task).glob("*.json")):
+            try:
+                result = json.loads(path.read_text())
+                if result.get("key") == cell_key(result["payload"]):
+                    found.setdefault(work_key(result["payload"]), result)
+            except (json.JSONDecodeError, KeyError, TypeError):
+                continue
+    return found
+
+
+def _twin(result: dict, payload: dict, key: str) -> dict:
+    """`result` recorded for another cell that does the same work (not re-run)."""
+    twin = {**result, "key": key, "payload": payload, "same_work_as": result["payload"]["cell"]["condition"]}
+    twin.update({k: payload["cell"][k] for k in ("condition", "seed", "phase", "metric")})
+    return twin
+
+
 def run_cells(cells: list[Cell], cfg: ExperimentConfig, results: Path, work_dir: Path, executor,
               selections: dict[str, dict], progress: bool = True) -> dict[Cell, dict]:
-    """Run the cells not already finished with the same key; return every cell's result."""
+    """Run the cells not already finished with the same key; return every cell's result.
+
+    A cell whose work is already done under another condition's name (`work_key`) is
+    not run again: that result is written for it, marked `same_work_as`."""
     out: dict[Cell, dict] = {}
-    jobs, waiting = [], {}
+    jobs, waiting, followers = [], {}, {}
+    twins = finished_by_work(results, {c.task for c in cells})
+    queued = {}
     for cell in cells:
         payload = cell_payload(cell, cfg, selections.get(cell.task))
         key = cell_key(payload)
@@ -114,11 +146,24 @@ def run_cells(cells: list[Cell], cfg: ExperimentConfig, results: Path, work_dir:
         if done is not None:
             out[cell] = done
             continue
+        work = work_key(payload)
+        if work in twins:
+            out[cell] = _twin(twins[work], payload, key)
+            atomic_write_text(path, json.dumps(out[cell], indent=1) + "\n")
+            continue
+        if work in queued:
+            followers.setdefault(queued[work], []).append((cell, payload, key, path))
+            continue
+        queued[work] = key
         jobs.append((payload, str(work_dir), str(path)))
         waiting[key] = cell
     bar = tqdm(total=len(cells), initial=len(out), desc="cells", unit="cell", disable=not progress)
     for result in executor.map(_run_and_store, jobs):
         out[waiting[result["key"]]] = result
+        for cell, payload, key, path in followers.get(result["key"], []):
+            out[cell] = _twin(result, payload, key)
+            atomic_write_text(path, json.dumps(out[cell], indent=1) + "\n")
+            bar.update()
         bar.update()
         bar.set_postfix_str(f"{result['task']} {result['condition']} s{result['seed']}: {result['success_rate']:.2f}")
     bar.close()
