@@ -6,7 +6,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from lerobot_phasecure.experiments.tables import bootstrap_ci, paired_frame
+from lerobot_phasecure.experiments.tables import bootstrap_ci, candidates_frame, paired_frame
 
 
 def runs(rows):
@@ -58,3 +58,20 @@ def test_metric_choice_compares_the_sweep_with_the_sweep_free_choice():
     assert t.loc["DESCEND", "sweep_free"] == "isolation_forest" and t.loc["DESCEND", "sweep"] == "smoothness"
     u = choice[choice.task == "u"]  # no sweep yet: nothing to agree with
     assert (u["sweep"] == "").all() and u["sweep_free_agrees"].isna().all()
+
+
+def test_global_candidates_are_compared_with_global_and_uniform_on_shared_seeds():
+    from types import SimpleNamespace
+
+    cfg = SimpleNamespace(tasks=["t1", "t2"], candidates=["gripper_timing", "smoothness", "knn_distance"])
+    rows = [("t1", "global:gripper_timing", 42, 80.0, [1]), ("t1", "global:gripper_timing", 0, 60.0, [1]),
+            ("t1", "global:smoothness", 42, 40.0, [2]), ("t1", "global:smoothness", 0, 20.0, [2]),
+            ("t1", "global", 42, 40.0, [2]), ("t1", "global", 0, 20.0, [2]),
+            ("t1", "uniform", 42, 70.0, [1])]  # uniform ran one seed only
+    frame = runs(rows).assign(defective_kept=[44, 44, 47, 47, 47, 47, 44], auroc=[1.0, 1.0, 0.5, 0.5, 0.5, 0.5, 1.0])
+    table = candidates_frame(frame, cfg)
+    assert table["task"].tolist() == ["t1", "t1"]  # knn ran nowhere, t2 ran nothing: no rows
+    gt = table.set_index("metric").loc["gripper_timing"]
+    assert (gt.seeds, gt["mean"], gt.minus_global, gt.minus_uniform) == (2, 70.0, 40.0, 10.0)
+    assert gt.best and not table.set_index("metric").loc["smoothness", "best"]
+    assert table.set_index("metric").loc["smoothness", "minus_global"] == 0.0

@@ -74,9 +74,41 @@ def results_frame(results: dict) -> pd.DataFrame:
             "task": cell.task, "condition": cell.condition, "seed": cell.seed, "phase": cell.phase,
             "metric": cell.metric, "success": 100.0 * r["success_rate"], "successes": r["successes"],
             "rollouts": r["rollouts"], "defective_kept": r["defective_kept"], "num_kept": r["num_kept"],
-            "auroc": r["auroc"], "kept": tuple(r["kept_episodes"]),
+            "auroc": r["auroc"], "kept": tuple(r["kept_episodes"]), "same_work_as": r.get("same_work_as"),
             **{k: v for k, v in r["timing"].items()},
         })
+    return pd.DataFrame(rows)
+
+
+def candidates_frame(runs: pd.DataFrame, cfg: ExperimentConfig) -> pd.DataFrame:
+    """Every candidate metric run as a global strategy, per task: success over the seeds,
+    its bootstrap interval, the paired difference against the configured global baseline
+    and against uniform, defective kept and AUROC; `best` marks each task's highest mean."""
+    rows = []
+    for task in cfg.tasks:
+        sub = runs[runs.task == task]
+        by_seed = {c: g.set_index("seed")["success"] for c, g in sub.groupby("condition")}
+        task_rows = []
+        for metric in cfg.candidates:
+            cand = sub[sub.condition == f"global:{metric}"].sort_values("seed")
+            if not len(cand):
+                continue
+            vals = cand["success"].to_numpy()
+            lo, hi = bootstrap_ci(vals)
+            row = {"task": task, "metric": metric, "seeds": len(vals), "mean": round(float(vals.mean()), 1),
+                   "std": round(float(vals.std(ddof=1)), 1) if len(vals) > 1 else float("nan"),
+                   "ci_low": round(lo, 1), "ci_high": round(hi, 1),
+                   "defective_kept": round(float(cand["defective_kept"].mean()), 1),
+                   "auroc": round(float(cand["auroc"].mean()), 3)}
+            for other in ("global", "uniform"):
+                if other in by_seed:
+                    seeds = sorted(set(cand["seed"]) & set(by_seed[other].index))
+                    diffs = cand.set_index("seed").loc[seeds, "success"] - by_seed[other].loc[seeds]
+                    row[f"minus_{other}"] = round(float(diffs.mean()), 1) if seeds else float("nan")
+            task_rows.append(row)
+        if task_rows:
+            best = max(r["mean"] for r in task_rows)
+            rows += [r | {"best": r["mean"] == best} for r in task_rows]
     return pd.DataFrame(rows)
 
 
@@ -155,6 +187,13 @@ def write_tables(cfg: ExperimentConfig, results: Path, cells: dict, selections: 
                         f"Of {cfg.num_defective} defective episodes in {cfg.num_episodes}; AUROC of the curation "
                         "ranking at telling clean from defective (empty for oracle and contaminated)."))
 
+    candidates = candidates_frame(runs, cfg)
+    if len(candidates):
+        texts.append(write_table(results, "global_candidates", candidates, "Every candidate metric as a global strategy",
+                            f"Success (%) over seeds, 95% bootstrap interval of the mean; minus_global / minus_uniform: "
+                            f"mean paired difference (same seeds) against the configured global baseline "
+                            f"({cfg.global_metric.metric}) and uniform; defective kept of {cfg.num_defective}."))
+
     if selections:
         sel = pd.DataFrame({"phase": PHASE_NAMES, **{t: [f"{s['phase_metrics'][p]} ({100 * s['phase_success'][p]:.0f}%)"
                                                           for p in PHASE_NAMES] for t, s in selections.items()}})
@@ -175,15 +214,19 @@ def write_tables(cfg: ExperimentConfig, results: Path, cells: dict, selections: 
         if rows:
             texts.append(write_table(results, "threshold", pd.DataFrame(rows), f"Threshold ({cfg.threshold:.0%}) against plain phase-gating"))
 
+    # Cells written from another cell's result (same_work_as) were not run: their time
+    # is that cell's, counted once.
+    ran = frame[frame["same_work_as"].isna()]
     timing = {
         "wall_seconds": wall_seconds,
         "dataset_seconds": data_seconds,
         "cells": int(len(frame)),
-        "train_seconds": float(frame["train_s"].sum()),
-        "eval_seconds": float(frame["eval_s"].sum()),
-        "sim_seconds": float(frame["sim_s"].sum()),
-        "policy_seconds": float(frame["policy_s"].sum()),
-        "env_steps": int(frame["env_steps"].sum()),
+        "cells_run": int(len(ran)),
+        "train_seconds": float(ran["train_s"].sum()),
+        "eval_seconds": float(ran["eval_s"].sum()),
+        "sim_seconds": float(ran["sim_s"].sum()),
+        "policy_seconds": float(ran["policy_s"].sum()),
+        "env_steps": int(ran["env_steps"].sum()),
     }
     summary = {"experiment": cfg.name, "timing": timing, "versions": versions(),
                "command": f"phasecure reproduce --config={cfg.name}"}
@@ -191,7 +234,8 @@ def write_tables(cfg: ExperimentConfig, results: Path, cells: dict, selections: 
     header = (f"# {cfg.name}\n\nReproduce: `{summary['command']}` (resumes; `--tables_only=true` rewrites these "
               "tables from the cells finished so far). Versions: "
               + ", ".join(f"{k} {v}" for k, v in summary["versions"].items()) + ".\n\n"
-              f"Wall time {wall_seconds / 60:.1f} min for {timing['cells']} cells; summed over cells: training "
+              f"Wall time {wall_seconds / 60:.1f} min for {timing['cells']} cells ({timing['cells_run']} run, the rest the "
+              f"same work as a run cell); summed over the cells run: training "
               f"{timing['train_seconds'] / 60:.1f} min, evaluation {timing['eval_seconds'] / 60:.1f} min (simulator "
               f"steps {timing['sim_seconds'] / 60:.1f} min, policy {timing['policy_seconds'] / 60:.1f} min, "
               f"{timing['env_steps']} steps).\n\n")
