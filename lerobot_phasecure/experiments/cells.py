@@ -133,9 +133,10 @@ def cell_key(payload: dict) -> str:
     return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()[:16]
 
 
-def curate_cell(root: Path, spec: dict, keep: int, truth) -> tuple[list[int], float | None]:
+def curate_cell(root, spec: dict, keep: int, truth) -> tuple[list[int], float | None]:
     """The episodes a cell trains on, and the detection AUROC of its ranking (None for the
-    oracle and contaminated sets, which are not rankings). `spec` is `curation_spec`'s
+    oracle and contaminated sets, which are not rankings). `root`: a dataset root or a
+    loaded EpisodeBatch (whose scores curate keeps). `spec` is `curation_spec`'s
     output; a sweep-free spec is resolved in place to the metrics it chose."""
     from lerobot_phasecure.curation import curate
     from lerobot_phasecure.diagnostics import detection_auroc

@@ -35,6 +35,7 @@ def _selection(results: Path, task: str) -> dict | None:
 def detection_frame(cfg: ExperimentConfig, results: Path) -> pd.DataFrame:
     """One row per (task, strategy): AUROC, defective kept, and the metrics it used."""
     from lerobot_phasecure.diagnostics import load_ground_truth
+    from lerobot_phasecure.episodes import load_episodes
 
     rows = []
     for task in cfg.tasks:
@@ -43,6 +44,9 @@ def detection_frame(cfg: ExperimentConfig, results: Path) -> pd.DataFrame:
         if truth is None:
             log.warning("detection: no dataset with ground truth at %s yet; %s left out.", root, task)
             continue
+        # Read once and passed as a batch: curate keeps a batch's scores, so the ~40
+        # rankings below score each (segment, metric) once instead of once per ranking.
+        batch = load_episodes(root)
         selection = _selection(results, task)
         conditions = [f"global:{m}" for m in cfg.candidates] + [
             c for c in RANKING if c not in SELECTION_DEPENDENT or selection is not None
@@ -53,22 +57,22 @@ def detection_frame(cfg: ExperimentConfig, results: Path) -> pd.DataFrame:
         # (an analysis, never a curation strategy).
         for aggregate in ("worst_phase", "weighted"):
             specs.append(("sweep_free", {**curation_spec(Cell(task, "sweep_free", 0), cfg, None), "aggregate": aggregate}))
-        best = _best_per_phase(root, cfg, truth)
+        best = _best_per_phase(batch, cfg, truth)
         for aggregate in ("mean", "worst_phase", "weighted"):
             specs.append(("label_best", {"strategy": "phase_gated", "phase_metrics": best, "aggregate": aggregate}))
         for condition, spec in specs:
-            kept, auroc = curate_cell(root, spec, cfg.keep, truth)
+            kept, auroc = curate_cell(batch, spec, cfg.keep, truth)
             rows.append(_row(task, cfg, condition, spec, kept, auroc, truth))
     return pd.DataFrame(rows)
 
 
-def _best_per_phase(root: Path, cfg: ExperimentConfig, truth) -> dict[str, str]:
+def _best_per_phase(batch, cfg: ExperimentConfig, truth) -> dict[str, str]:
     """Per phase, the candidate whose single-phase ranking has the highest AUROC."""
     from lerobot_phasecure.phases import PHASE_NAMES
 
     best = {}
     for phase in PHASE_NAMES:
-        aurocs = {m: curate_cell(root, {"strategy": "global", "metric": m, "phase": phase}, cfg.keep, truth)[1]
+        aurocs = {m: curate_cell(batch, {"strategy": "global", "metric": m, "phase": phase}, cfg.keep, truth)[1]
                   for m in cfg.candidates}
         best[phase] = max(cfg.candidates, key=lambda m: (aurocs[m], -cfg.candidates.index(m)))
     return best
