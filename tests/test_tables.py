@@ -6,7 +6,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from lerobot_phasecure.experiments.tables import bootstrap_ci, candidates_frame, paired_frame
+from lerobot_phasecure.experiments.tables import bootstrap_ci, candidates_frame, paired_frame, timing_frame
 
 
 def runs(rows):
@@ -75,3 +75,18 @@ def test_global_candidates_are_compared_with_global_and_uniform_on_shared_seeds(
     assert (gt.seeds, gt["mean"], gt.minus_global, gt.minus_uniform) == (2, 70.0, 40.0, 10.0)
     assert gt.best and not table.set_index("metric").loc["smoothness", "best"]
     assert table.set_index("metric").loc["smoothness", "minus_global"] == 0.0
+
+
+def test_timing_shares_count_each_run_cell_once():
+    cell = dict(curate_s=0.0, train_s=30.0, sim_s=60.0, policy_s=6.0, eval_s=70.0, total_s=100.0, env_steps=600,
+                rollouts=2)
+    frame = pd.DataFrame([{"condition": "global", "same_work_as": None, **cell},
+                          {"condition": "global:smoothness", "same_work_as": "global", **cell},  # not run
+                          {"condition": "global:knn_distance", "same_work_as": None, **cell, "train_s": 10.0,
+                           "total_s": 80.0}])
+    table = timing_frame(frame).set_index("cells")
+    assert table.loc["global:<candidate>", "run"] == 1 and table.loc["global", "run"] == 1
+    assert table.loc["global", "train_pct"] == 30.0 and table.loc["global", "sim_pct"] == 60.0
+    assert table.loc["global", "other_pct"] == 4.0  # evaluation outside simulator and policy
+    assert table.loc["global", "steps_per_rollout"] == 300.0 and table.loc["global", "sim_ms_per_step"] == 100.0
+    assert table.loc["all", "run"] == 2 and table.loc["all", "min_per_cell"] == round(180 / 2 / 60, 2)
