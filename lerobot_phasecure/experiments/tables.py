@@ -114,33 +114,24 @@ def candidates_frame(runs: pd.DataFrame, cfg: ExperimentConfig) -> pd.DataFrame:
 
 def timing_frame(frame: pd.DataFrame) -> pd.DataFrame:
     """Where a cell's time goes, per kind of cell (the sweep, each condition, the candidate
-    globals together): minutes per cell in curation, training, simulation, policy and the
-    rest of evaluation, and LIBERO steps per rollout. Cells not run (same_work_as) are
-    left out."""
-    ran = frame[frame["same_work_as"].isna()].copy()
-    ran["kind"] = ran["condition"].map(lambda c: "global:<candidate>" if c.startswith("global:") else c)
-    rows = []
-    for kind, g in ran.groupby("kind", sort=False):
+    globals together) and over all: minutes per cell in curation, training, simulation,
+    policy and the rest of evaluation, and LIBERO steps per rollout. Cells not run
+    (same_work_as) are left out."""
+
+    def shares(kind: str, g: pd.DataFrame) -> dict:
         total = g["total_s"].sum()
-        other_eval = (g["eval_s"] - g["sim_s"] - g["policy_s"]).sum()
-        rows.append({"cells": kind, "run": len(g), "min_per_cell": round(total / len(g) / 60, 2),
-                     "train_pct": round(100 * g["train_s"].sum() / total, 1),
-                     "sim_pct": round(100 * g["sim_s"].sum() / total, 1),
-                     "policy_pct": round(100 * g["policy_s"].sum() / total, 1),
-                     "other_pct": round(100 * (other_eval + g["curate_s"].sum()) / total, 1),
-                     "steps_per_rollout": round(g["env_steps"].sum() / g["rollouts"].sum(), 1),
-                     "sim_ms_per_step": round(1000 * g["sim_s"].sum() / g["env_steps"].sum(), 2)})
-    rows.sort(key=lambda r: -r["run"])
-    total = ran["total_s"].sum()
-    rows.append({"cells": "all", "run": len(ran), "min_per_cell": round(total / len(ran) / 60, 2),
-                 "train_pct": round(100 * ran["train_s"].sum() / total, 1),
-                 "sim_pct": round(100 * ran["sim_s"].sum() / total, 1),
-                 "policy_pct": round(100 * ran["policy_s"].sum() / total, 1),
-                 "other_pct": round(100 * ((ran["eval_s"] - ran["sim_s"] - ran["policy_s"]).sum()
-                                          + ran["curate_s"].sum()) / total, 1),
-                 "steps_per_rollout": round(ran["env_steps"].sum() / ran["rollouts"].sum(), 1),
-                 "sim_ms_per_step": round(1000 * ran["sim_s"].sum() / ran["env_steps"].sum(), 2)})
-    return pd.DataFrame(rows)
+        rest = (g["eval_s"] - g["sim_s"] - g["policy_s"]).sum() + g["curate_s"].sum()
+        return {"cells": kind, "run": len(g), "min_per_cell": round(total / len(g) / 60, 2),
+                **{f"{name}_pct": round(100 * v / total, 1) for name, v in
+                   (("train", g["train_s"].sum()), ("sim", g["sim_s"].sum()), ("policy", g["policy_s"].sum()),
+                    ("other", rest))},
+                "steps_per_rollout": round(g["env_steps"].sum() / g["rollouts"].sum(), 1),
+                "sim_ms_per_step": round(1000 * g["sim_s"].sum() / g["env_steps"].sum(), 2)}
+
+    ran = frame[frame["same_work_as"].isna()]
+    kinds = ran["condition"].map(lambda c: "global:<candidate>" if c.startswith("global:") else c)
+    rows = sorted((shares(kind, g) for kind, g in ran.groupby(kinds, sort=False)), key=lambda r: -r["run"])
+    return pd.DataFrame([*rows, shares("all", ran)])
 
 
 def _md(frame: pd.DataFrame) -> str:
