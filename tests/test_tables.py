@@ -75,6 +75,8 @@ def test_global_candidates_are_compared_with_global_and_uniform_on_shared_seeds(
     assert (gt.seeds, gt["mean"], gt.minus_global, gt.minus_uniform) == (2, 70.0, 40.0, 10.0)
     assert gt.best and not table.set_index("metric").loc["smoothness", "best"]
     assert table.set_index("metric").loc["smoothness", "minus_global"] == 0.0
+    assert table.set_index("metric").loc["smoothness", "same_episodes_as"] == "global"  # same kept set on every seed
+    assert table.set_index("metric").loc["gripper_timing", "same_episodes_as"] == "uniform"  # uniform kept [1] on the one seed it ran
 
 
 def test_timing_shares_count_each_run_cell_once():

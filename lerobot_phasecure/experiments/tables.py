@@ -83,11 +83,13 @@ def results_frame(results: dict) -> pd.DataFrame:
 def candidates_frame(runs: pd.DataFrame, cfg: ExperimentConfig) -> pd.DataFrame:
     """Every candidate metric run as a global strategy, per task: success over the seeds,
     its bootstrap interval, the paired difference against the configured global baseline
-    and against uniform, defective kept and AUROC; `best` marks each task's highest mean."""
+    and against uniform, defective kept and AUROC, which of those two kept the very same
+    episodes on every shared seed, and `best`, each task's highest mean."""
     rows = []
     for task in cfg.tasks:
         sub = runs[runs.task == task]
         by_seed = {c: g.set_index("seed")["success"] for c, g in sub.groupby("condition")}
+        kept = {c: g.set_index("seed")["kept"] for c, g in sub.groupby("condition")}
         task_rows = []
         for metric in cfg.candidates:
             cand = sub[sub.condition == f"global:{metric}"].sort_values("seed")
@@ -105,10 +107,13 @@ def candidates_frame(runs: pd.DataFrame, cfg: ExperimentConfig) -> pd.DataFrame:
                     seeds = sorted(set(cand["seed"]) & set(by_seed[other].index))
                     diffs = cand.set_index("seed").loc[seeds, "success"] - by_seed[other].loc[seeds]
                     row[f"minus_{other}"] = round(float(diffs.mean()), 1) if seeds else float("nan")
+                    if seeds and all(kept[other][s] == kept[f"global:{metric}"][s] for s in seeds):
+                        row["same_episodes_as"] = ", ".join(filter(None, [row.get("same_episodes_as"), other]))
             task_rows.append(row)
         if task_rows:
             best = max(r["mean"] for r in task_rows)
-            rows += [r | {"best": r["mean"] == best} for r in task_rows]
+            rows += [{k: v for k, v in r.items() if k != "same_episodes_as"}
+                     | {"same_episodes_as": r.get("same_episodes_as", ""), "best": r["mean"] == best} for r in task_rows]
     return pd.DataFrame(rows)
 
 
