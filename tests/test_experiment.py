@@ -179,7 +179,7 @@ def test_a_cell_doing_another_cells_work_is_not_run_again(smoke):
     assert time.perf_counter() - t0 < 30, "the twin cell was trained and evaluated again"
     twin = json.loads(twin_path.read_text())
     assert (cells / "global__s42.json").stat().st_mtime_ns == before
-    assert twin["same_work_as"] == "global" and twin["condition"] == f"global:{metric}"
+    assert twin["same_work_as"] == original.get("same_work_as", "global") and twin["condition"] == f"global:{metric}"
     assert twin["kept_episodes"] == original["kept_episodes"] and twin["success_rate"] == original["success_rate"]
     assert twin["key"] != original["key"]
 
@@ -189,5 +189,19 @@ def test_a_cell_doing_another_cells_work_is_not_run_again(smoke):
     run_experiment(both, base / "results", workers=1, work_dir=base / "work", progress=False,
                    only_conditions=["global", "global_candidates"])
     first, second = (json.loads(p.read_text()) for p in (cells / "global__s42.json", twin_path))
-    assert "same_work_as" not in first and second["same_work_as"] == "global"
+    # At most one of them trained (both may reuse a finished cell that kept the same set).
+    assert second["same_work_as"] in ("global", first.get("same_work_as"))
     assert second["kept_episodes"] == first["kept_episodes"] == original["kept_episodes"]
+    assert second["success_rate"] == first["success_rate"]
+
+
+def test_the_training_key_is_the_kept_set_and_settings_not_the_condition():
+    from lerobot_phasecure.experiments.cells import Cell, cell_payload, training_key
+
+    cfg = load_experiment("smoke")
+    uniform, global_ = (cell_payload(Cell("libero_object_0", c, 42), cfg, None) for c in ("uniform", "global"))
+    assert uniform["curation"] != global_["curation"]
+    assert training_key(uniform, [3, 1, 2]) == training_key(global_, [1, 2, 3])
+    assert training_key(uniform, [1, 2, 3]) != training_key(global_, [1, 2, 4])
+    other_seed = cell_payload(Cell("libero_object_0", "uniform", 0), cfg, None)
+    assert training_key(other_seed, [1, 2, 3]) != training_key(uniform, [1, 2, 3])

@@ -158,24 +158,44 @@ def curate_cell(root, spec: dict, keep: int, truth) -> tuple[list[int], float | 
     return result.kept_episodes, detection_auroc(result.scores["aggregate"].to_numpy(), defective)
 
 
+def curated_set(payload: dict, dataset=None) -> dict:
+    """A cell's curated set and what the result records of it: kept episodes, how many
+    are defective, the ranking's AUROC and the resolved curation spec. `dataset`: the
+    dataset already loaded as an EpisodeBatch (its scores are reused), else read."""
+    import numpy as np
+
+    from lerobot_phasecure.diagnostics import load_ground_truth
+
+    root = Path(payload["dataset"]["root"])
+    truth = load_ground_truth(root)
+    spec = dict(payload["curation"])
+    kept, auroc = curate_cell(root if dataset is None else dataset, spec, payload["keep"], truth)
+    return {"kept_episodes": kept, "num_kept": len(kept),
+            "defective_kept": int(truth.loc[kept, "defective"].astype(bool).sum()),
+            "auroc": None if auroc is None or np.isnan(auroc) else float(auroc), "curation": spec}
+
+
+def training_key(payload: dict, kept: list[int]) -> str:
+    """What a cell trains and evaluates, whichever condition chose its episodes: the
+    dataset, the kept episodes, the training and the evaluation settings. Two cells with
+    the same training key get the same result (training and evaluation are seeded)."""
+    rest = {k: v for k, v in payload.items() if k not in ("cell", "curation")}
+    return cell_key({**rest, "task": payload["cell"]["task"], "kept_episodes": sorted(int(e) for e in kept)})
+
+
 def run_cell(payload: dict, work_dir: str) -> dict:
     """Run one cell: choose the episodes, train the policy, evaluate it closed-loop.
 
     Returns the result record (JSON-serialisable). Runs in a worker process.
     """
-    import numpy as np
-
-    from lerobot_phasecure.diagnostics import load_ground_truth
     from lerobot_phasecure.testbed.evaluate import checkpoint_factory, evaluate
     from lerobot_phasecure.training import train_policy
 
     t0 = time.perf_counter()
     root = Path(payload["dataset"]["root"])
-    truth = load_ground_truth(root)
-    spec = dict(payload["curation"])
-    kept, auroc = curate_cell(root, spec, payload["keep"], truth)
+    curated = curated_set(payload)
+    kept = curated["kept_episodes"]
     t_curate = time.perf_counter() - t0
-    defective_kept = int(truth.loc[kept, "defective"].astype(bool).sum())
 
     key = cell_key(payload)
     ckpt_dir = Path(work_dir) / "checkpoints" / payload["cell"]["task"] / key
@@ -208,11 +228,7 @@ def run_cell(payload: dict, work_dir: str) -> dict:
         "rollouts": outcome.n,
         "ci_low": outcome.ci_low,
         "ci_high": outcome.ci_high,
-        "kept_episodes": kept,
-        "num_kept": len(kept),
-        "defective_kept": defective_kept,
-        "auroc": None if auroc is None or np.isnan(auroc) else float(auroc),
-        "curation": spec,
+        **curated,
         "timing": {
             "curate_s": t_curate,
             "train_s": t_train,

@@ -12,7 +12,8 @@ from pathlib import Path
 
 from tqdm.auto import tqdm
 
-from lerobot_phasecure.experiments.cells import Cell, cell_key, cell_payload, dataset_dir, run_cell
+from lerobot_phasecure.experiments.cells import (Cell, cell_key, cell_payload, curated_set, dataset_dir, run_cell,
+                                                 training_key)
 from lerobot_phasecure.experiments.config import ExperimentConfig
 from lerobot_phasecure.io import atomic_write_text
 from lerobot_phasecure.phases import PHASE_NAMES
@@ -101,43 +102,43 @@ def _run_and_store(payload: dict, work_dir: str, path: str) -> dict:
     return result
 
 
-def work_key(payload: dict) -> str:
-    """What a cell computes, whatever its condition is called: two cells with the same
-    work key (e.g. `global` and `global:<its metric>`) train and evaluate the same thing."""
-    return cell_key({**payload, "cell": {k: v for k, v in payload["cell"].items() if k != "condition"}})
-
-
-def finished_by_work(results: Path, tasks: set[str]) -> dict[str, dict]:
-    """The finished cells of `tasks` on disk, by work key."""
+def finished_by_training(results: Path, tasks: set[str]) -> dict[str, dict]:
+    """The finished cells of `tasks` on disk, by training key."""
     found = {}
     for task in sorted(tasks):
         for path in sorted((results / "cells" / task).glob("*.json")):
             try:
                 result = json.loads(path.read_text())
                 if result.get("key") == cell_key(result["payload"]):
-                    found.setdefault(work_key(result["payload"]), result)
+                    found.setdefault(training_key(result["payload"], result["kept_episodes"]), result)
             except (json.JSONDecodeError, KeyError, TypeError):
                 continue
     return found
 
 
-def _twin(result: dict, payload: dict, key: str) -> dict:
-    """`result` recorded for another cell that does the same work (not re-run)."""
-    twin = {**result, "key": key, "payload": payload, "same_work_as": result["payload"]["cell"]["condition"]}
-    twin.update({k: payload["cell"][k] for k in ("condition", "seed", "phase", "metric")})
-    return twin
+def _twin(result: dict, payload: dict, key: str, curated: dict) -> dict:
+    """The result of a cell that trains and evaluates exactly what `result`'s cell did
+    (same kept episodes, seeds and settings), recorded without running it again: its own
+    key, condition and curation (AUROC, resolved spec), `result`'s success and timing."""
+    return {**result, **curated, "key": key, "payload": payload,
+            **{k: payload["cell"][k] for k in ("condition", "seed", "phase", "metric")},
+            "same_work_as": result.get("same_work_as") or result["payload"]["cell"]["condition"]}
 
 
 def run_cells(cells: list[Cell], cfg: ExperimentConfig, results: Path, work_dir: Path, executor,
               selections: dict[str, dict], progress: bool = True) -> dict[Cell, dict]:
     """Run the cells not already finished with the same key; return every cell's result.
 
-    A cell whose work is already done under another condition's name (`work_key`) is
-    not run again: that result is written for it, marked `same_work_as`."""
+    Each pending cell is curated here first (a fraction of a second): a cell whose kept
+    episodes, seeds and settings are those of a finished or queued cell (`training_key`;
+    e.g. `global:<m>` and `global` with metric m, or a thresholded phase-gating that fell
+    back to uniform everywhere) is not trained again: that cell's result is written for
+    it, marked `same_work_as`."""
+    from lerobot_phasecure.episodes import load_episodes
+
     out: dict[Cell, dict] = {}
-    jobs, waiting, followers = [], {}, {}
-    twins = finished_by_work(results, {c.task for c in cells})
-    queued = {}
+    jobs, waiting, followers, queued, batches = [], {}, {}, {}, {}
+    twins = finished_by_training(results, {c.task for c in cells})
     for cell in cells:
         payload = cell_payload(cell, cfg, selections.get(cell.task))
         key = cell_key(payload)
@@ -146,13 +147,17 @@ def run_cells(cells: list[Cell], cfg: ExperimentConfig, results: Path, work_dir:
         if done is not None:
             out[cell] = done
             continue
-        work = work_key(payload)
+        root = payload["dataset"]["root"]
+        if root not in batches:
+            batches[root] = load_episodes(root)
+        curated = curated_set(payload, batches[root])
+        work = training_key(payload, curated["kept_episodes"])
         if work in twins:
-            out[cell] = _twin(twins[work], payload, key)
+            out[cell] = _twin(twins[work], payload, key, curated)
             atomic_write_text(path, json.dumps(out[cell], indent=1) + "\n")
             continue
         if work in queued:
-            followers.setdefault(queued[work], []).append((cell, payload, key, path))
+            followers.setdefault(queued[work], []).append((cell, payload, key, path, curated))
             continue
         queued[work] = key
         jobs.append((payload, str(work_dir), str(path)))
@@ -160,8 +165,8 @@ def run_cells(cells: list[Cell], cfg: ExperimentConfig, results: Path, work_dir:
     bar = tqdm(total=len(cells), initial=len(out), desc="cells", unit="cell", disable=not progress)
     for result in executor.map(_run_and_store, jobs):
         out[waiting[result["key"]]] = result
-        for cell, payload, key, path in followers.get(result["key"], []):
-            out[cell] = _twin(result, payload, key)
+        for cell, payload, key, path, curated in followers.get(result["key"], []):
+            out[cell] = _twin(result, payload, key, curated)
             atomic_write_text(path, json.dumps(out[cell], indent=1) + "\n")
             bar.update()
         bar.update()
