@@ -63,7 +63,7 @@ def test_metric_choice_compares_the_sweep_with_the_sweep_free_choice():
 def test_global_candidates_are_compared_with_global_and_uniform_on_shared_seeds():
     from types import SimpleNamespace
 
-    cfg = SimpleNamespace(tasks=["t1", "t2"], candidates=["gripper_timing", "smoothness", "knn_distance"])
+    cfg = SimpleNamespace(tasks=["t1", "t2"], candidates=["gripper_timing", "smoothness", "knn_distance"], sweep_seed=0)
     rows = [("t1", "global:gripper_timing", 42, 80.0, [1]), ("t1", "global:gripper_timing", 0, 60.0, [1]),
             ("t1", "global:smoothness", 42, 40.0, [2]), ("t1", "global:smoothness", 0, 20.0, [2]),
             ("t1", "global", 42, 40.0, [2]), ("t1", "global", 0, 20.0, [2]),
@@ -75,6 +75,8 @@ def test_global_candidates_are_compared_with_global_and_uniform_on_shared_seeds(
     assert (gt.seeds, gt["mean"], gt.minus_global, gt.minus_uniform) == (2, 70.0, 40.0, 10.0)
     assert gt.best and not table.set_index("metric").loc["smoothness", "best"]
     assert table.set_index("metric").loc["smoothness", "minus_global"] == 0.0
+    assert table.set_index("metric")["chosen_on_sweep_seed"].to_dict() == {"gripper_timing": True, "smoothness": False}
+    assert gt.sweep_seed_success == 60.0
     assert table.set_index("metric").loc["smoothness", "same_episodes_as"] == "global"  # same kept set on every seed
     assert table.set_index("metric").loc["gripper_timing", "same_episodes_as"] == "uniform"  # uniform kept [1] on the one seed it ran
 

@@ -84,8 +84,11 @@ def candidates_frame(runs: pd.DataFrame, cfg: ExperimentConfig) -> pd.DataFrame:
     """Every candidate metric run as a global strategy, per task: success over the seeds,
     its bootstrap interval, the paired difference against the configured global baseline
     and against uniform, defective kept and AUROC, which of those two kept the very same
-    episodes on every shared seed, and `best`, each task's highest mean."""
+    episodes on every shared seed, `best` (each task's highest mean, chosen after the
+    fact) and `chosen_on_sweep_seed` (the best on the sweep's seed alone: the choice a
+    global sweep would make, fair to compare with phase-gated's sweep)."""
     rows = []
+    sweep_seed = getattr(cfg, "sweep_seed", None)
     for task in cfg.tasks:
         sub = runs[runs.task == task]
         by_seed = {c: g.set_index("seed")["success"] for c, g in sub.groupby("condition")}
@@ -97,11 +100,13 @@ def candidates_frame(runs: pd.DataFrame, cfg: ExperimentConfig) -> pd.DataFrame:
                 continue
             vals = cand["success"].to_numpy()
             lo, hi = bootstrap_ci(vals)
+            on_sweep_seed = cand.loc[cand["seed"] == sweep_seed, "success"]
             row = {"task": task, "metric": metric, "seeds": len(vals), "mean": round(float(vals.mean()), 1),
                    "std": round(float(vals.std(ddof=1)), 1) if len(vals) > 1 else float("nan"),
                    "ci_low": round(lo, 1), "ci_high": round(hi, 1),
                    "defective_kept": round(float(cand["defective_kept"].mean()), 1),
-                   "auroc": round(float(cand["auroc"].mean()), 3)}
+                   "auroc": round(float(cand["auroc"].mean()), 3),
+                   "sweep_seed_success": round(float(on_sweep_seed.iloc[0]), 1) if len(on_sweep_seed) else float("nan")}
             for other in ("global", "uniform"):
                 if other in by_seed:
                     seeds = sorted(set(cand["seed"]) & set(by_seed[other].index))
@@ -112,8 +117,13 @@ def candidates_frame(runs: pd.DataFrame, cfg: ExperimentConfig) -> pd.DataFrame:
             task_rows.append(row)
         if task_rows:
             best = max(r["mean"] for r in task_rows)
+            # The global analogue of the sweep: the candidate with the best success on the
+            # sweep's seed (ties: the earlier candidate), judged on every seed like phase-gated.
+            scored = [r for r in task_rows if r["sweep_seed_success"] == r["sweep_seed_success"]]
+            chosen = max(scored, key=lambda r: r["sweep_seed_success"])["metric"] if scored else None
             rows += [{k: v for k, v in r.items() if k != "same_episodes_as"}
-                     | {"same_episodes_as": r.get("same_episodes_as", ""), "best": r["mean"] == best} for r in task_rows]
+                     | {"same_episodes_as": r.get("same_episodes_as", ""), "best": r["mean"] == best,
+                        "chosen_on_sweep_seed": r["metric"] == chosen} for r in task_rows]
     return pd.DataFrame(rows)
 
 
