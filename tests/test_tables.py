@@ -6,7 +6,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from lerobot_phasecure.experiments.tables import bootstrap_ci, candidates_frame, paired_frame, timing_frame
+from lerobot_phasecure.experiments.tables import (bootstrap_ci, candidates_frame, paired_frame, swept_global,
+                                                  timing_frame)
 
 
 def runs(rows):
@@ -77,6 +78,8 @@ def test_global_candidates_are_compared_with_global_and_uniform_on_shared_seeds(
     assert table.set_index("metric").loc["smoothness", "minus_global"] == 0.0
     assert table.set_index("metric")["chosen_on_sweep_seed"].to_dict() == {"gripper_timing": True, "smoothness": False}
     assert gt.sweep_seed_success == 60.0
+    swept = swept_global(frame, table)  # the chosen candidate's runs, renamed
+    assert set(swept.condition) == {"global_swept"} and sorted(swept.success) == [60.0, 80.0]
     assert table.set_index("metric").loc["smoothness", "same_episodes_as"] == "global"  # same kept set on every seed
     assert table.set_index("metric").loc["gripper_timing", "same_episodes_as"] == "uniform"  # uniform kept [1] on the one seed it ran
 

@@ -36,6 +36,19 @@ PAIRS = (
     ("phase_gated", "contaminated"), ("uniform", "contaminated"), ("global", "contaminated"),
 )
 
+# The global baseline a sweep would choose (`global_swept`: the candidate best on the
+# sweep seed, per task), where the candidates ran.
+SWEPT_PAIRS = (("phase_gated", "global_swept"), ("uniform", "global_swept"), ("global_swept", "global"))
+
+
+def swept_global(runs: pd.DataFrame, candidates: pd.DataFrame) -> pd.DataFrame:
+    """The runs of each task's `chosen_on_sweep_seed` candidate, as condition `global_swept`."""
+    if not len(candidates):
+        return runs.iloc[:0]
+    chosen = candidates[candidates["chosen_on_sweep_seed"]]
+    parts = [runs[(runs.task == r.task) & (runs.condition == f"global:{r.metric}")] for r in chosen.itertuples()]
+    return pd.concat(parts).assign(condition="global_swept") if parts else runs.iloc[:0]
+
 
 def paired_frame(runs: pd.DataFrame, tasks: list[str], pairs=PAIRS) -> pd.DataFrame:
     """Per task (and over all tasks) and pair (A, B): the mean of A - B over the seeds both
@@ -206,13 +219,24 @@ def write_tables(cfg: ExperimentConfig, results: Path, cells: dict, selections: 
     per_seed.columns = [f"s{c}" if isinstance(c, (int, np.integer)) else c for c in per_seed.columns]
     texts.append(write_table(results, "per_seed", per_seed.round(1), "Success (%) per seed"))
 
-    paired = paired_frame(runs, cfg.tasks)
+    candidates = candidates_frame(runs, cfg)
+    if len(candidates):
+        texts.append(write_table(results, "global_candidates", candidates, "Every candidate metric as a global strategy",
+                            f"Success (%) over seeds, 95% bootstrap interval of the mean; minus_global / minus_uniform: "
+                            f"mean paired difference (same seeds) against the configured global baseline "
+                            f"({cfg.global_metric.metric}) and uniform; defective kept of {cfg.num_defective}; best: the "
+                            f"highest mean, chosen after the fact; chosen_on_sweep_seed: the best on seed {cfg.sweep_seed} "
+                            "alone, what a global sweep would pick."))
+
+    paired = paired_frame(pd.concat([runs, swept_global(runs, candidates)]), cfg.tasks, PAIRS + SWEPT_PAIRS)
     if len(paired):
         texts.append(write_table(results, "paired", paired, "Paired differences in success (points), A - B, same seeds",
                             "Per task over the seeds both conditions finished, and over every (task, seed) pair "
                             "(`all tasks`); 95% percentile bootstrap interval of the mean difference; wins / ties / "
                             "losses count seeds. `same_episodes`: the two conditions kept the same episodes on "
-                            "every seed, so their difference is not the curation's."))
+                            "every seed, so their difference is not the curation's. `global_swept`: per task, the "
+                            "candidate global metric with the best success on the sweep seed "
+                            "(`global_candidates.md`, chosen_on_sweep_seed)."))
         _plot_paired(results, paired)
 
     # Defective episodes kept and detection AUROC of each curated set (curation does not
@@ -223,13 +247,6 @@ def write_tables(cfg: ExperimentConfig, results: Path, cells: dict, selections: 
     texts.append(write_table(results, "defective_kept", diag.round(3), "Defective episodes kept and detection AUROC",
                         f"Of {cfg.num_defective} defective episodes in {cfg.num_episodes}; AUROC of the curation "
                         "ranking at telling clean from defective (empty for oracle and contaminated)."))
-
-    candidates = candidates_frame(runs, cfg)
-    if len(candidates):
-        texts.append(write_table(results, "global_candidates", candidates, "Every candidate metric as a global strategy",
-                            f"Success (%) over seeds, 95% bootstrap interval of the mean; minus_global / minus_uniform: "
-                            f"mean paired difference (same seeds) against the configured global baseline "
-                            f"({cfg.global_metric.metric}) and uniform; defective kept of {cfg.num_defective}."))
 
     if selections:
         sel = pd.DataFrame({"phase": PHASE_NAMES, **{t: [f"{s['phase_metrics'][p]} ({100 * s['phase_success'][p]:.0f}%)"
