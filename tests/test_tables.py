@@ -97,3 +97,30 @@ def test_timing_shares_count_each_run_cell_once():
     assert table.loc["global", "other_pct"] == 4.0  # evaluation outside simulator and policy
     assert table.loc["global", "steps_per_rollout"] == 300.0 and table.loc["global", "sim_ms_per_step"] == 100.0
     assert table.loc["all", "run"] == 2 and table.loc["all", "min_per_cell"] == round(180 / 2 / 60, 2)
+
+
+def test_detection_keeps_the_rows_of_tasks_without_a_dataset_here(tmp_path):
+    """A part run (or a machine holding only some datasets) rewrites the detection table;
+    the tasks it cannot recompute keep their rows if they came from the same dataset."""
+    from lerobot_phasecure.experiments.cells import dataset_dir
+    from lerobot_phasecure.experiments.config import load_experiment
+    from lerobot_phasecure.experiments.detection import write_detection
+
+    cfg = load_experiment("paper")
+    cfg.data_dir = str(tmp_path / "no-datasets")  # no task's dataset exists here
+    results = tmp_path / "results"
+    (results / cfg.name).mkdir(parents=True)
+    same, other = dataset_dir(cfg).name, "early_release-n10-c2-seed0-noise0-v1"
+    pd.DataFrame([
+        {"task": "libero_goal_8", "dataset": same, "defect": cfg.defect, "strategy": "uniform", "aggregate": "mean",
+         "metrics": "gripper_timing", "auroc": 1.0, "defective_kept": 44, "of_defective": 64},
+        {"task": "libero_object_0", "dataset": same, "defect": cfg.defect, "strategy": "uniform", "aggregate": "mean",
+         "metrics": "gripper_timing", "auroc": 0.9, "defective_kept": 45, "of_defective": 64},
+        {"task": "libero_spatial_0", "dataset": other, "defect": cfg.defect, "strategy": "uniform",
+         "aggregate": "mean", "metrics": "gripper_timing", "auroc": 0.5, "defective_kept": 50, "of_defective": 64},
+    ]).to_csv(results / cfg.name / "detection.csv", index=False)
+    frame = write_detection(cfg, results)
+    # Kept in the configuration's task order; the row from another dataset is dropped.
+    assert frame["task"].tolist() == ["libero_object_0", "libero_goal_8"]
+    assert frame["auroc"].tolist() == [0.9, 1.0]
+    assert pd.read_csv(results / cfg.name / "detection.csv")["task"].tolist() == ["libero_object_0", "libero_goal_8"]

@@ -82,6 +82,7 @@ def _row(task, cfg, condition, spec, kept, auroc, truth) -> dict:
     used = spec.get("phase_metrics") or spec.get("metric")
     return {
         "task": task,
+        "dataset": dataset_dir(cfg).name,
         "defect": cfg.defect,
         "strategy": condition,
         "aggregate": spec.get("aggregate", "mean" if spec["strategy"] != "global" else ""),
@@ -90,6 +91,26 @@ def _row(task, cfg, condition, spec, kept, auroc, truth) -> dict:
         "defective_kept": int(truth.loc[kept, "defective"].astype(bool).sum()),
         "of_defective": int(truth["defective"].astype(bool).sum()),
     }
+
+
+def _keep_absent_tasks(frame: pd.DataFrame, cfg: ExperimentConfig, previous: Path) -> pd.DataFrame:
+    """A run of some tasks (a part, or a machine that has only some datasets) must not
+    drop the other tasks from the table: their rows are kept from the previous table when
+    they were computed from the same dataset (same folder name, so the same generation
+    parameters)."""
+    absent = [t for t in cfg.tasks if frame.empty or t not in set(frame["task"])]
+    if not absent or not previous.is_file():
+        return frame
+    old = pd.read_csv(previous)
+    if "dataset" not in old.columns:
+        return frame
+    kept = old[old["task"].isin(absent) & (old["dataset"] == dataset_dir(cfg).name)]
+    if kept.empty:
+        return frame
+    log.info("detection: %s kept from %s (no dataset here to recompute them).", sorted(set(kept["task"])), previous)
+    merged = pd.concat([frame, kept], ignore_index=True)
+    order = {t: i for i, t in enumerate(cfg.tasks)}
+    return merged.sort_values("task", key=lambda col: col.map(order), kind="stable").reset_index(drop=True)
 
 
 def choice_frame(detection: pd.DataFrame) -> pd.DataFrame:
@@ -117,7 +138,7 @@ def write_detection(cfg: ExperimentConfig, results_dir: str | Path = "results") 
     from lerobot_phasecure.experiments.tables import write_table
 
     results = Path(results_dir) / cfg.name
-    frame = detection_frame(cfg, results)
+    frame = _keep_absent_tasks(detection_frame(cfg, results), cfg, results / "detection.csv")
     write_table(results, "detection", frame,
            f"Detection of {cfg.defect} by each ranking (no training; keep {cfg.keep} of {cfg.num_episodes})",
            "AUROC: probability that a clean episode ranks above a defective one. Selection-dependent rows "
