@@ -242,8 +242,8 @@ def curate(
             if np.allclose(scores[(p, m)], scores[(p, m)][0], rtol=0, atol=1e-12, equal_nan=True)]
     if flat:  # uniform uses one metric everywhere by design: a note, not a warning
         log.log(logging.INFO if plan.strategy == "uniform" else logging.WARNING,
-                "%s: every episode has the same score, so %s rank nothing and the other segments decide; "
-                "choose another metric there.", ", ".join(flat), "they" if len(flat) > 1 else "it")
+                "%s: every episode has the same score, so %s nothing and the other segments decide; "
+                "choose another metric there.", ", ".join(flat), "they rank" if len(flat) > 1 else "it ranks")
     ranks = np.stack([table[rank_column(p, m)] for p, m in plan.assignments], axis=1)
     # weighted: each phase counts by how cleanly its scores split into two groups.
     weights = np.array([separation(scores[a]) for a in plan.assignments]) if plan.aggregate == "weighted" else None
