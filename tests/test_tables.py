@@ -6,8 +6,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from lerobot_phasecure.experiments.tables import (bootstrap_ci, candidates_frame, paired_frame, swept_global,
-                                                  timing_frame)
+from lerobot_phasecure.experiments.tables import (bootstrap_ci, candidates_frame, held_out_paired_frame, paired_frame,
+                                                  swept_global, timing_frame)
 
 
 def runs(rows):
@@ -42,6 +42,22 @@ def test_paired_differences_use_only_the_seeds_both_conditions_ran():
     assert (table.task == "all tasks").sum() == 1  # only the pair that two tasks ran is pooled
     assert pooled.seeds == 4 and pooled.mean_a_minus_b == pytest.approx(10.0 / 4, abs=0.05)
     assert not (table.a == "weighted").any()  # a condition that never ran has no row
+
+
+def test_held_out_comparison_leaves_out_the_sweep_seed_and_the_pairs_it_did_not_choose():
+    frame = runs([
+        ("t1", "phase_gated", 42, 100.0, [1]), ("t1", "uniform", 42, 40.0, [2]),  # chosen on seed 42
+        ("t1", "phase_gated", 0, 50.0, [1]), ("t1", "uniform", 0, 60.0, [2]),
+        ("t1", "phase_gated", 7, 30.0, [1]), ("t1", "uniform", 7, 50.0, [2]),
+        ("t1", "global", 42, 10.0, [3]), ("t1", "global", 0, 20.0, [3]),
+    ])
+    full = paired_frame(frame, ["t1"], pairs=(("phase_gated", "uniform"),))
+    held = held_out_paired_frame(frame, ["t1"], sweep_seed=42)
+    assert full.iloc[0].mean_a_minus_b == pytest.approx((60.0 - 10.0 - 20.0) / 3, abs=0.05)
+    row = held[(held.a == "phase_gated") & (held.b == "uniform")].iloc[0]
+    assert (row.seeds, row.wins, row.losses, row.mean_a_minus_b) == (2, 0, 2, -15.0)  # the win on 42 is gone
+    assert not ((held.a == "uniform") & (held.b == "global")).any()  # neither chosen on the sweep seed
+    assert ((held.a == "phase_gated") & (held.b == "global")).any()
 
 
 def test_metric_choice_compares_the_sweep_with_the_sweep_free_choice():

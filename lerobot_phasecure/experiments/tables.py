@@ -50,6 +50,18 @@ def swept_global(runs: pd.DataFrame, candidates: pd.DataFrame) -> pd.DataFrame:
     return pd.concat(parts).assign(condition="global_swept") if parts else runs.iloc[:0]
 
 
+# Conditions whose metrics were chosen on the sweep seed (the per-phase sweep, or the
+# global candidates' success on that seed); their comparisons on that seed are optimistic.
+SWEEP_CHOSEN = frozenset({"phase_gated", "phase_gated_threshold", "worst_phase", "weighted", "global_swept"})
+
+
+def held_out_paired_frame(runs: pd.DataFrame, tasks: list[str], sweep_seed: int, pairs=PAIRS + SWEPT_PAIRS) -> pd.DataFrame:
+    """`paired_frame` over the seeds other than the sweep seed, for the pairs with a
+    condition chosen on that seed: the comparison with no evaluation on the choosing seed."""
+    pairs = [p for p in pairs if SWEEP_CHOSEN & set(p)]
+    return paired_frame(runs[runs.seed != sweep_seed], tasks, pairs)
+
+
 def paired_frame(runs: pd.DataFrame, tasks: list[str], pairs=PAIRS) -> pd.DataFrame:
     """Per task (and over all tasks) and pair (A, B): the mean of A - B over the seeds both
     ran, its paired bootstrap interval, the seeds A wins / ties / loses, and whether the
@@ -238,6 +250,13 @@ def write_tables(cfg: ExperimentConfig, results: Path, cells: dict, selections: 
                             "candidate global metric with the best success on the sweep seed "
                             "(`global_candidates.md`, chosen_on_sweep_seed)."))
         _plot_paired(results, paired)
+        held_out = held_out_paired_frame(pd.concat([runs, swept_global(runs, candidates)]), cfg.tasks, cfg.sweep_seed)
+        if len(held_out):
+            texts.append(write_table(results, "paired_held_out", held_out,
+                                f"Paired differences without the sweep seed ({cfg.sweep_seed})",
+                                "As `paired.md`, for the pairs with a condition whose metrics were chosen on the "
+                                f"sweep seed, over the other seeds only: seed {cfg.sweep_seed} both chose the metric and "
+                                "evaluated it, so the full comparison is optimistic for the chosen condition."))
 
     # Defective episodes kept and detection AUROC of each curated set (curation does not
     # depend on the training seed, so these are the same for every seed).
