@@ -134,7 +134,10 @@ def test_ray_executor_runs_a_cell_on_a_local_ray_instance(smoke):
     assert after["key"] == before["key"] and after["kept_episodes"] == before["kept_episodes"]
     import ray
 
-    ray.shutdown()
+    try:  # the local instance's workers run at this process's priority, not Ray's default niceness 15
+        assert ray.get(ray.remote(num_cpus=1)(lambda: os.nice(0)).remote()) == os.nice(0)
+    finally:
+        ray.shutdown()
 
 
 def test_a_part_of_the_run_reuses_the_whole_runs_cells(smoke):
