@@ -32,6 +32,7 @@ def bootstrap_ci(values: np.ndarray, *, draws: int = 10_000, level: float = 0.95
 PAIRS = (
     ("phase_gated", "uniform"), ("phase_gated", "global"), ("uniform", "global"),
     ("phase_gated_threshold", "phase_gated"), ("worst_phase", "phase_gated"), ("weighted", "phase_gated"),
+    ("weighted", "uniform"),
     ("sweep_free", "phase_gated"), ("sweep_free", "uniform"), ("sweep_free_global", "global"),
     ("phase_gated", "contaminated"), ("uniform", "contaminated"), ("global", "contaminated"),
 )
