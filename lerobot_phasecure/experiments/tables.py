@@ -12,6 +12,7 @@ import numpy as np
 import pandas as pd
 
 from lerobot_phasecure.experiments.config import ExperimentConfig
+from lerobot_phasecure.experiments.runner import SELECTION_DEPENDENT
 from lerobot_phasecure.io import atomic_write_frame, atomic_write_text
 from lerobot_phasecure.phases import PHASE_NAMES
 
@@ -51,9 +52,9 @@ def swept_global(runs: pd.DataFrame, candidates: pd.DataFrame) -> pd.DataFrame:
     return pd.concat(parts).assign(condition="global_swept") if parts else runs.iloc[:0]
 
 
-# Conditions whose metrics were chosen on the sweep seed (the per-phase sweep, or the
-# global candidates' success on that seed); their comparisons on that seed are optimistic.
-SWEEP_CHOSEN = frozenset({"phase_gated", "phase_gated_threshold", "worst_phase", "weighted", "global_swept"})
+# Conditions whose metrics were chosen on the sweep seed (the per-phase sweep's selection, or
+# the global candidates' success on that seed); their comparisons on that seed are optimistic.
+SWEEP_CHOSEN = frozenset(SELECTION_DEPENDENT) | {"global_swept"}
 
 
 def held_out_paired_frame(runs: pd.DataFrame, tasks: list[str], sweep_seed: int, pairs=PAIRS + SWEPT_PAIRS) -> pd.DataFrame:
@@ -241,7 +242,8 @@ def write_tables(cfg: ExperimentConfig, results: Path, cells: dict, selections: 
                             f"highest mean, chosen after the fact; chosen_on_sweep_seed: the best on seed {cfg.sweep_seed} "
                             "alone, what a global sweep would pick."))
 
-    paired = paired_frame(pd.concat([runs, swept_global(runs, candidates)]), cfg.tasks, PAIRS + SWEPT_PAIRS)
+    compared = pd.concat([runs, swept_global(runs, candidates)])
+    paired = paired_frame(compared, cfg.tasks, PAIRS + SWEPT_PAIRS)
     if len(paired):
         texts.append(write_table(results, "paired", paired, "Paired differences in success (points), A - B, same seeds",
                             "Per task over the seeds both conditions finished, and over every (task, seed) pair "
@@ -251,7 +253,7 @@ def write_tables(cfg: ExperimentConfig, results: Path, cells: dict, selections: 
                             "candidate global metric with the best success on the sweep seed "
                             "(`global_candidates.md`, chosen_on_sweep_seed)."))
         _plot_paired(results, paired)
-        held_out = held_out_paired_frame(pd.concat([runs, swept_global(runs, candidates)]), cfg.tasks, cfg.sweep_seed)
+        held_out = held_out_paired_frame(compared, cfg.tasks, cfg.sweep_seed)
         if len(held_out):
             texts.append(write_table(results, "paired_held_out", held_out,
                                 f"Paired differences without the sweep seed ({cfg.sweep_seed})",
