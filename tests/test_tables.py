@@ -80,14 +80,14 @@ def test_metric_choice_compares_the_sweep_with_the_sweep_free_choice():
 def test_global_candidates_are_compared_with_global_and_uniform_on_shared_seeds():
     from types import SimpleNamespace
 
-    cfg = SimpleNamespace(tasks=["t1", "t2"], candidates=["gripper_timing", "smoothness", "knn_distance"], sweep_seed=0)
+    cfg = SimpleNamespace(tasks=["t1", "t2"], candidates=["gripper_timing", "smoothness"], sweep_seed=0)
     rows = [("t1", "global:gripper_timing", 42, 80.0, [1]), ("t1", "global:gripper_timing", 0, 60.0, [1]),
             ("t1", "global:smoothness", 42, 40.0, [2]), ("t1", "global:smoothness", 0, 20.0, [2]),
             ("t1", "global", 42, 40.0, [2]), ("t1", "global", 0, 20.0, [2]),
             ("t1", "uniform", 42, 70.0, [1])]  # uniform ran one seed only
     frame = runs(rows).assign(defective_kept=[44, 44, 47, 47, 47, 47, 44], auroc=[1.0, 1.0, 0.5, 0.5, 0.5, 0.5, 1.0])
     table = candidates_frame(frame, cfg)
-    assert table["task"].tolist() == ["t1", "t1"]  # knn ran nowhere, t2 ran nothing: no rows
+    assert table["task"].tolist() == ["t1", "t1"]  # t2 ran nothing: no rows
     gt = table.set_index("metric").loc["gripper_timing"]
     assert (gt.seeds, gt["mean"], gt.minus_global, gt.minus_uniform) == (2, 70.0, 40.0, 10.0)
     assert gt.best and not table.set_index("metric").loc["smoothness", "best"]
@@ -98,6 +98,24 @@ def test_global_candidates_are_compared_with_global_and_uniform_on_shared_seeds(
     assert set(swept.condition) == {"global_swept"} and sorted(swept.success) == [60.0, 80.0]
     assert table.set_index("metric").loc["smoothness", "same_episodes_as"] == "global"  # same kept set on every seed
     assert table.set_index("metric").loc["gripper_timing", "same_episodes_as"] == "uniform"  # uniform kept [1] on the one seed it ran
+
+
+def test_global_candidates_choose_nothing_while_candidates_are_still_running():
+    """A partial grid must not name a best or a swept global: the missing candidate could win."""
+    from types import SimpleNamespace
+
+    cfg = SimpleNamespace(tasks=["t"], candidates=["gripper_timing", "smoothness", "knn_distance"], sweep_seed=0)
+    rows = [("t", "global:gripper_timing", 0, 60.0, [1]), ("t", "global:gripper_timing", 42, 80.0, [1]),
+            ("t", "global:smoothness", 0, 20.0, [2]), ("t", "global:smoothness", 42, 40.0, [2]),
+            ("t", "global:knn_distance", 42, 90.0, [3])]  # knn has not run on the sweep seed yet
+    frame = runs(rows).assign(defective_kept=44, auroc=0.5)
+    table = candidates_frame(frame, cfg)
+    assert len(table) == 3 and not table["best"].any() and not table["chosen_on_sweep_seed"].any()
+    assert swept_global(frame, table).empty
+    done = runs(rows + [("t", "global:knn_distance", 0, 10.0, [3])]).assign(defective_kept=44, auroc=0.5)
+    table = candidates_frame(done, cfg).set_index("metric")
+    assert table["chosen_on_sweep_seed"].to_dict() == {"gripper_timing": True, "smoothness": False, "knn_distance": False}
+    assert table["best"].to_dict() == {"gripper_timing": True, "smoothness": False, "knn_distance": False}
 
 
 def test_timing_shares_count_each_run_cell_once():

@@ -143,11 +143,16 @@ def candidates_frame(runs: pd.DataFrame, cfg: ExperimentConfig) -> pd.DataFrame:
                         row["same_episodes_as"] = ", ".join(filter(None, [row.get("same_episodes_as"), other]))
             task_rows.append(row)
         if task_rows:
-            best = max(r["mean"] for r in task_rows)
+            # Both choices compare every candidate, so a task whose candidates are still
+            # running gets neither: `best` once all ran on the same number of seeds,
+            # `chosen_on_sweep_seed` once all ran on the sweep's seed.
+            every = len(task_rows) == len(cfg.candidates)
+            best = max(r["mean"] for r in task_rows) if every and len({r["seeds"] for r in task_rows}) == 1 else None
             # The global analogue of the sweep: the candidate with the best success on the
             # sweep's seed (ties: the earlier candidate), judged on every seed like phase-gated.
             scored = [r for r in task_rows if r["sweep_seed_success"] == r["sweep_seed_success"]]
-            chosen = max(scored, key=lambda r: r["sweep_seed_success"])["metric"] if scored else None
+            chosen = (max(scored, key=lambda r: r["sweep_seed_success"])["metric"]
+                      if scored and len(scored) == len(cfg.candidates) else None)
             rows += [{k: v for k, v in r.items() if k != "same_episodes_as"}
                      | {"same_episodes_as": r.get("same_episodes_as", ""), "best": r["mean"] == best,
                         "chosen_on_sweep_seed": r["metric"] == chosen} for r in task_rows]
@@ -240,7 +245,8 @@ def write_tables(cfg: ExperimentConfig, results: Path, cells: dict, selections: 
                             f"mean paired difference (same seeds) against the configured global baseline "
                             f"({cfg.global_metric.metric}) and uniform; defective kept of {cfg.num_defective}; best: the "
                             f"highest mean, chosen after the fact; chosen_on_sweep_seed: the best on seed {cfg.sweep_seed} "
-                            "alone, what a global sweep would pick."))
+                            "alone, what a global sweep would pick. Both stay False on a task until every candidate "
+                            "has run (on the same number of seeds for best, on the sweep's seed for the other)."))
 
     compared = pd.concat([runs, swept_global(runs, candidates)])
     paired = paired_frame(compared, cfg.tasks, PAIRS + SWEPT_PAIRS)
