@@ -7,6 +7,7 @@ explains every option of SUB.
 from __future__ import annotations
 
 import importlib
+import os
 import sys
 
 # name -> ("module:function", one-line help). Modules are imported only when their
@@ -14,6 +15,7 @@ import sys
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "score": ("lerobot_phasecure.scripts.score:main", "score every episode of a LeRobotDataset"),
     "curate": ("lerobot_phasecure.scripts.curate:main", "write a curated copy of a LeRobotDataset"),
+    "select": ("lerobot_phasecure.scripts.select:main", "choose a metric per phase from a few labelled episodes"),
     "report": ("lerobot_phasecure.scripts.report:main", "write an HTML report of a scores table"),
     "train": ("lerobot_phasecure.training:main", "train the phase_mlp policy on a dataset (or its kept episodes)"),
     "reproduce": ("lerobot_phasecure.scripts.reproduce:main", "run or resume an experiment and write its tables"),
@@ -27,12 +29,39 @@ def _usage() -> str:
     width = max(map(len, SUBCOMMANDS))
     lines = ["usage: phasecure SUBCOMMAND [--option=value ...]", "", "subcommands:"]
     lines += [f"  {name:<{width}}  {text}" for name, (_, text) in SUBCOMMANDS.items()]
-    lines += ["", "`phasecure SUBCOMMAND --help` explains every option of SUBCOMMAND."]
+    lines += ["", "`phasecure SUBCOMMAND --help` explains every option of SUBCOMMAND.",
+              "Bad input prints one `error:` line (exit status 2); --debug or PHASECURE_DEBUG=1 adds the traceback."]
     return "\n".join(lines)
 
 
+def _input_errors() -> tuple[type[BaseException], ...]:
+    """The exceptions that mean bad input, not a bug."""
+    from lerobot_phasecure.errors import UsageError
+
+    errors: list[type[BaseException]] = [UsageError, FileExistsError]
+    try:
+        from lerobot_phasecure.filter import FilterError
+
+        errors.append(FilterError)
+    except ImportError:  # pragma: no cover - the filter needs LeRobot
+        pass
+    try:
+        from draccus.utils import DecodingError, ParsingError
+
+        errors += [DecodingError, ParsingError]
+    except ImportError:  # pragma: no cover - older draccus
+        pass
+    return tuple(errors)
+
+
 def main(argv: list[str] | None = None) -> int:
+    """Run a subcommand. Bad input prints one `error:` line and returns 2 (with its
+    traceback when `--debug` is given or PHASECURE_DEBUG=1); other failures raise."""
     argv = list(sys.argv[1:] if argv is None else argv)
+    debug = os.environ.get("PHASECURE_DEBUG", "") not in ("", "0", "false")
+    if "--debug" in argv or "--debug=true" in argv:
+        debug = True
+        argv = [a for a in argv if a not in ("--debug", "--debug=true")]
     if not argv or argv[0] in ("-h", "--help", "help"):
         print(_usage())
         return 0
@@ -44,7 +73,14 @@ def main(argv: list[str] | None = None) -> int:
     func = getattr(importlib.import_module(module_name), func_name)
     # draccus reads sys.argv; give it the subcommand's own arguments.
     sys.argv = [f"phasecure {name}", *rest]
-    result = func()
+    try:
+        result = func()
+    except _input_errors() as err:
+        if debug:
+            raise
+        message = " ".join(str(err).split()) or type(err).__name__
+        print(f"error: {message}", file=sys.stderr)
+        return 2
     return int(result or 0)
 
 

@@ -3,6 +3,7 @@
 
 from dataclasses import dataclass, field
 
+from lerobot_phasecure.errors import UsageError
 from lerobot_phasecure.episodes import DEFAULT_ACTION_KEY, DEFAULT_PHASE_KEY, DEFAULT_STATE_KEY
 
 
@@ -22,8 +23,9 @@ class DatasetSource:
     # Feature holding the per-frame phase index (0-3: PREGRASP, DESCEND, LIFT, TRANSPORT).
     # When the dataset has no such feature, phases come from gripper-state transitions.
     phase_key: str | None = DEFAULT_PHASE_KEY
-    # Gripper channel of the state, by index or name (default: the first channel whose name
-    # contains "gripper").
+    # Gripper channel, by index or name: a state channel, or an action channel's name when the
+    # state has none (default: the first state channel whose name contains "gripper", else
+    # the first such action channel). Phases come from it when the dataset has no labels.
     gripper_channel: str | None = None
     # Frames kept per episode before scoring (default: the shortest episode's length).
     truncate: int | None = None
@@ -35,7 +37,7 @@ class DatasetSource:
             return self.root
         if self.repo_id:
             return self.repo_id
-        raise ValueError("Give the dataset: --dataset.root=PATH (a LeRobotDataset folder) or --dataset.repo_id=ID.")
+        raise UsageError("Give the dataset: --dataset.root=PATH (a LeRobotDataset folder) or --dataset.repo_id=ID.")
 
     def read_kwargs(self) -> dict:
         return {
@@ -117,3 +119,40 @@ class CurateConfig:
     # Write report.html (plots of scores, kept against dropped) into the curated dataset's
     # phasecure/ folder.
     report: bool = True
+    # Write the phases found as a per-frame `observation.phase` feature (int64, 0-3:
+    # PREGRASP, DESCEND, LIFT, TRANSPORT) in the curated copy, so that `lerobot-train
+    # --policy.type=phase_mlp` trains on it. Default: when the phases came from the gripper
+    # (the dataset has no phase labels).
+    write_phases: bool | None = None
+
+
+@dataclass
+class LabelSource:
+    """A few episodes known to be good or bad. Labels only choose the metrics; the ranking
+    stays unsupervised."""
+
+    # JSON file {"good": [episode indices], "bad": [episode indices]}; 4 of each are enough.
+    file: str | None = None
+    # A per-frame boolean feature of the dataset, e.g. next.success: an episode with it true on
+    # any frame is good, the others bad. Used when `file` is not given.
+    feature: str | None = None
+
+
+@dataclass
+class SelectConfig:
+    """`phasecure select`: choose a metric per phase (and the uniform and global metric) from
+    a few labelled episodes, without a simulator.
+
+    For every phase and candidate metric, the AUROC of its scores at putting the good
+    labelled episodes above the bad ones; the best per phase is chosen, its direction taken
+    from the labels. The labels are used ONLY to choose metrics: `phasecure curate
+    --curation.strategy=phase_gated --curation.selection=OUTPUT` then ranks every episode,
+    labelled or not, by those metrics, unsupervised. The file is the one `phasecure curate
+    --curation.selection=` and `lerobot-train --dataset.filter_phase_metrics=` read."""
+
+    dataset: DatasetSource = field(default_factory=DatasetSource)
+    labels: LabelSource = field(default_factory=LabelSource)
+    # Candidate metrics (default: every metric but the episode-length probe).
+    candidates: list[str] | None = None
+    # Where the selection file goes (JSON).
+    output: str = "outputs/selection.json"

@@ -114,16 +114,21 @@ class CurationResult:
     Attributes:
         kept_episodes: sorted episode indices to keep.
         dropped_episodes: sorted episode indices to drop.
-        scores: one row per episode: `score.<segment>.<metric>` raw scores,
-            `rank.<segment>.<metric>` per-segment ranks in (0, 1] (higher = better), the
-            `aggregate`, its `position` (1 = best) and `kept`.
+        scores: one row per episode: `length`, `frames.<phase>`, the `grasp_frame` and
+            `release_frame` found (-1: none), `unsegmented` (why its phases could not be
+            found, "" when they were), `score.<segment>.<metric>` raw scores,
+            `rank.<segment>.<metric>` per-segment ranks in [0, 1] (higher = better; 0 for
+            an unsegmented episode in every phase), the `aggregate`, its `position`
+            (1 = best), the `lowest_segment` of its plan and `kept`.
         settings: the exact settings, JSON-serialisable, to reproduce the decision.
+        batch: the episodes as read (for plots and for writing phase labels).
     """
 
     kept_episodes: list[int]
     dropped_episodes: list[int]
     scores: pd.DataFrame
     settings: dict = field(default_factory=dict)
+    batch: EpisodeBatch | None = field(default=None, repr=False, compare=False)
 
     def settings_json(self) -> str:
         return json.dumps(self.settings, indent=2, sort_keys=True) + "\n"
@@ -185,10 +190,14 @@ def curate(
     """
     if isinstance(selection, (str, Path)):
         selection = Selection.load(selection)
+    directions: dict[str, int] = {}
     if selection is not None:
+        directions = dict(selection.directions)
         phase_metrics = phase_metrics or selection.phase_metrics
         phase_success = phase_success or selection.phase_success or None
         threshold = threshold if threshold is not None else selection.threshold
+        if strategy == "global":
+            metric = metric or selection.extra.get("global_metric")
         metric = metric or selection.uniform_metric
     keep_fraction = check_keep_fraction(keep_fraction)
     plan = make_plan(
@@ -218,24 +227,54 @@ def curate(
     count = keep_count(batch.num_episodes, keep_fraction) if keep is None else int(keep)
     if count > batch.num_episodes:
         raise CurationConfigError(f"keep={count} is more than the {batch.num_episodes} episodes to rank.")
-    if any(get_metric(m).needs_gripper for _, m in plan.assignments) and batch.gripper_channel is None:
+    if any(get_metric(m).needs_gripper for _, m in plan.assignments) and batch.gripper is None:
         raise DatasetError(
-            f"gripper_timing needs the gripper channel and no state channel of {batch.state_names} "
-            "is named like 'gripper'. Pass gripper_channel= (index or name)."
+            f"gripper_timing needs the gripper, and no state channel of {batch.state_names} nor action "
+            f"channel of {batch.action_names} is named like 'gripper'. Pass --dataset.gripper_channel= "
+            "(index or name), or choose another --curation.metric."
+        )
+    segmented = batch.segmented
+    unsegmented = {int(e): str(r) for e, r in zip(batch.episode_index, batch.unsegmented) if r}
+    uses_phases = any(p is not None for p, _ in plan.assignments)
+    if uses_phases and not segmented.any():
+        why = sorted(set(unsegmented.values()))
+        raise DatasetError(
+            f"No episode's phases could be found ({'; '.join(why)}), so strategy={plan.strategy} has no "
+            "phase to score. Use a whole-trajectory strategy, --curation.strategy=global "
+            "--curation.metric=smoothness (any metric), or give the phases: --dataset.phase_key= a "
+            "per-frame phase feature, or --dataset.gripper_channel= the gripper channel."
+        )
+    if unsegmented:
+        log.warning(
+            "%d of %d episodes have no phases (%s); %s", len(unsegmented), batch.num_episodes,
+            "; ".join(f"{r}: {sum(v == r for v in unsegmented.values())}" for r in sorted(set(unsegmented.values()))),
+            "they rank last in every phase." if uses_phases else "whole-trajectory scores are unaffected.",
         )
 
     requests = list(plan.assignments)
     if score_all:
-        usable = [m for m in METRIC_NAMES if batch.gripper_channel is not None or not get_metric(m).needs_gripper]
-        requests += [(p, m) for p in ALL_SEGMENTS for m in usable]
+        usable = [m for m in METRIC_NAMES if batch.gripper is not None or not get_metric(m).needs_gripper]
+        segments = ALL_SEGMENTS if segmented.any() else (None,)
+        requests += [(p, m) for p in segments for m in usable]
     scores = score_segments(batch, requests, chunk_size=chunk_size, progress=progress)
 
     table = {"episode_index": batch.episode_index, "length": batch.lengths}
     for phase in Phase:
         table[f"frames.{phase.name}"] = batch.bounds[:, phase, 1] - batch.bounds[:, phase, 0]
+    table["grasp_frame"] = batch.events[:, 0]
+    table["release_frame"] = batch.events[:, 1]
+    table["unsegmented"] = batch.unsegmented.astype(str)
+    used_directions = {}
     for (phase, name), values in scores.items():
+        key = f"{segment_name(phase)}.{name}"
+        sign = int(directions.get(key, 1)) if (phase, name) in plan.assignments else 1
+        if sign != 1:
+            used_directions[key] = sign
         table[score_column(phase, name)] = values
-        table[rank_column(phase, name)] = rank_normalise(values)
+        ranks = rank_normalise(sign * values)
+        if phase is not None:
+            ranks[~segmented] = 0.0  # no phases found: last in every phase
+        table[rank_column(phase, name)] = ranks
     # A metric that scores every episode alike in its segment (gripper timing where the
     # gripper never moves) ranks nothing there: say so, it is easy to select by accident.
     flat = [f"{segment_name(p)}.{m}" for p, m in plan.assignments
@@ -254,6 +293,8 @@ def curate(
     position = np.empty(batch.num_episodes, dtype=np.int64)
     position[order] = np.arange(1, batch.num_episodes + 1)
     table["position"] = position
+    names = [segment_name(p) for p, _ in plan.assignments]
+    table["lowest_segment"] = np.array(names, dtype=object)[ranks.argmin(axis=1)].astype(str)
     table["kept"] = kept
     frame = pd.DataFrame(table)
 
@@ -274,7 +315,9 @@ def curate(
         "state_key": state_key,
         "action_key": action_key,
         "phase_key": phase_key,
-        "gripper_channel": None if batch.gripper_channel is None else batch.state_names[batch.gripper_channel],
+        "gripper_channel": batch.gripper_name,
+        "unsegmented_episodes": unsegmented,
+        "directions": used_directions or None,
         "episodes": None if episodes is None else sorted(int(e) for e in episodes),
         "dataset": None if batch.root is None else str(batch.root),
     }
@@ -283,4 +326,5 @@ def curate(
         dropped_episodes=sorted(int(e) for e in batch.episode_index[~kept]),
         scores=frame,
         settings=settings,
+        batch=batch,
     )

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass, field, replace
+import logging
 from pathlib import Path
 
 import numpy as np
@@ -16,19 +17,17 @@ import pyarrow as pa
 import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
-from lerobot_phasecure.phases import (
-    NUM_PHASES,
-    PhaseSegmentationError,
-    bounds_from_gripper,
-    bounds_from_labels,
-)
+from lerobot_phasecure.errors import UsageError
+from lerobot_phasecure.phases import NUM_PHASES, bounds_from_labels, segment_gripper
+
+log = logging.getLogger(__name__)
 
 DEFAULT_STATE_KEY = "observation.state"
 DEFAULT_ACTION_KEY = "action"
 DEFAULT_PHASE_KEY = "observation.phase"
 
 
-class DatasetError(ValueError):
+class DatasetError(UsageError):
     """The dataset cannot be curated as asked; the message says why and what to pass."""
 
 
@@ -43,9 +42,18 @@ class EpisodeBatch:
         lengths: (E,) the episodes' original lengths (before truncation).
         bounds: (E, NUM_PHASES, 2) [start, stop) frame of each phase within the T frames.
         state_names / action_names: channel names (generated when the dataset has none).
-        gripper_channel: index of the gripper channel in `states`, or None.
+        gripper_channel: index of the gripper channel in `states`, or None (no gripper,
+            or a gripper read from the action).
         fps: frames per second of the dataset.
-        phase_source: "labels" or "gripper", how `bounds` were found.
+        phase_source: "labels", "gripper" or "none", how `bounds` were found.
+        gripper: (E, T) float32 gripper reading (from the state, or from the action when
+            the state has none), or None.
+        gripper_name: the gripper channel's name, "state:NAME" or "action:NAME", or None.
+        unsegmented: (E,) why an episode's phases could not be found ("" when found).
+        events: (E, 2) frames of grasp and release found in the whole (untruncated)
+            episode, -1 where none (with phase labels: the LIFT start, and -1).
+        full_bounds: (E, NUM_PHASES, 2) phase boundaries over the whole episode, for
+            writing per-frame phase labels.
     """
 
     episode_index: np.ndarray
@@ -60,6 +68,29 @@ class EpisodeBatch:
     phase_source: str
     root: Path | None = None
     meta: dict = field(default_factory=dict)
+    gripper: np.ndarray | None = None
+    gripper_name: str | None = None
+    unsegmented: np.ndarray | None = None
+    events: np.ndarray | None = None
+    full_bounds: np.ndarray | None = None
+    gripper_full: list[np.ndarray] | None = None  # each episode's whole gripper signal
+
+    def __post_init__(self) -> None:
+        num = self.episode_index.shape[0]
+        if self.unsegmented is None:
+            self.unsegmented = np.full(num, "", dtype=object)
+        if self.events is None:
+            self.events = np.column_stack([self.bounds[:, 2, 0], np.full(num, -1)]).astype(np.int64)
+        if self.full_bounds is None:
+            self.full_bounds = self.bounds.copy()
+        if self.gripper is None and self.gripper_channel is not None:
+            self.gripper = self.states[:, :, self.gripper_channel]
+            self.gripper_name = self.gripper_name or f"state:{self.state_names[self.gripper_channel]}"
+
+    @property
+    def segmented(self) -> np.ndarray:
+        """(E,) whether each episode's phases were found."""
+        return self.unsegmented == ""
 
     @property
     def num_episodes(self) -> int:
@@ -78,6 +109,11 @@ class EpisodeBatch:
             actions=self.actions[rows],
             lengths=self.lengths[rows],
             bounds=self.bounds[rows],
+            gripper=None if self.gripper is None else self.gripper[rows],
+            unsegmented=self.unsegmented[rows],
+            events=self.events[rows],
+            full_bounds=self.full_bounds[rows],
+            gripper_full=None if self.gripper_full is None else [self.gripper_full[i] for i in np.arange(self.num_episodes)[rows]],
         )
 
 
@@ -127,21 +163,61 @@ def channel_names(info: dict, key: str) -> list[str]:
     return names
 
 
+def gripper_candidates(names: list[str]) -> list[int]:
+    """Indices of the channels named like a gripper."""
+    return [i for i, n in enumerate(names) if "gripper" in n.lower()]
+
+
 def find_gripper_channel(names: list[str], override: int | str | None = None) -> int | None:
     """Index of the gripper channel: `override` (index or name) or the first name with 'gripper'."""
     if override is not None:
         if isinstance(override, str) and not override.lstrip("-").isdigit():
             if override not in names:
                 raise DatasetError(
-                    f"gripper_channel={override!r} is not a state channel. Channels: {names}."
+                    f"gripper_channel={override!r} is not a channel. Channels: {names}."
                 )
             return names.index(override)
         idx = int(override)
         if not -len(names) <= idx < len(names):
             raise DatasetError(f"gripper_channel={idx} is outside the {len(names)} state channels {names}.")
         return idx % len(names)
-    hits = [i for i, n in enumerate(names) if "gripper" in n.lower()]
+    hits = gripper_candidates(names)
     return hits[0] if hits else None
+
+
+def locate_gripper(
+    state_names: list[str], action_names: list[str], override: int | str | None = None
+) -> tuple[str | None, int | None]:
+    """Where the gripper reading is: ("state" | "action" | None, channel index).
+
+    `override` names a channel of the state, or of the action when the state has no channel
+    of that name; an index is a state channel. Without it, the first state channel named
+    like 'gripper', else the first such action channel. When several channels are named
+    like a gripper (a bimanual arm), the first is used and the choice is logged with how
+    to choose another.
+    """
+    if override is not None:
+        if isinstance(override, str) and not override.lstrip("-").isdigit() and override not in state_names:
+            if override in action_names:
+                return "action", action_names.index(override)
+            raise DatasetError(
+                f"gripper_channel={override!r} is neither a state nor an action channel. State channels: "
+                f"{state_names}; action channels: {action_names}."
+            )
+        return "state", find_gripper_channel(state_names, override)
+    for source, names in (("state", state_names), ("action", action_names)):
+        hits = gripper_candidates(names)
+        if hits:
+            if len(hits) > 1:
+                log.warning(
+                    "%d %s channels are named like a gripper (%s); phases come from %r. Choose another "
+                    "with --dataset.gripper_channel=NAME.", len(hits), source, ", ".join(names[i] for i in hits),
+                    names[hits[0]],
+                )
+            elif source == "action":
+                log.info("The state has no gripper channel; the gripper is read from the action's %r.", names[hits[0]])
+            return source, hits[0]
+    return None, None
 
 
 def column_to_numpy(column: pa.ChunkedArray | pa.Array, width: int | None = None) -> np.ndarray:
@@ -179,14 +255,16 @@ def load_episodes(
         state_key, action_key: the state and action features.
         phase_key: the per-frame phase-index feature. When the dataset has no such feature
             (or `phase_key` is None) phases come from gripper-state transitions.
-        gripper_channel: index or name of the gripper channel in the state; default: the
-            first channel whose name contains "gripper".
+        gripper_channel: index or name of the gripper channel in the state (or a name in
+            the action); default: the first state channel whose name contains "gripper",
+            else the first such action channel.
         truncate: frames kept per episode; default the shortest episode's length.
         episodes: only these episode indices (default: all).
 
     Raises:
         DatasetError: a missing key, NaN/inf values, an episode shorter than `truncate`,
-            fewer than two episodes, or phases that cannot be found.
+            or fewer than two episodes. An episode whose phases cannot be found is not an
+            error: `unsegmented` says why, and the curator ranks it last in every phase.
     """
     root = resolve_root(dataset)
     info = read_info(root)
@@ -194,19 +272,23 @@ def load_episodes(
     for role, key in (("state_key", state_key), ("action_key", action_key)):
         if key not in features:
             vector_keys = [k for k, f in features.items() if f.get("dtype") in ("float32", "float64")]
+            flag = "--dataset." + role
             raise DatasetError(
-                f"{root} has no feature {key!r} ({role}). Pass {role}= one of: {vector_keys}."
+                f"{root} has no feature {key!r} ({role}). Pass {flag}= one of: {vector_keys}."
             )
     use_labels = phase_key is not None and phase_key in features
     state_names = channel_names(info, state_key)
     action_names = channel_names(info, action_key)
-    grip = find_gripper_channel(state_names, gripper_channel)
+    grip_source, grip_index = locate_gripper(state_names, action_names, gripper_channel)
+    grip = grip_index if grip_source == "state" else None
 
     columns = ["episode_index", "frame_index", state_key, action_key] + ([phase_key] if use_labels else [])
     tables = []
+    available: set[int] = set()
     for path in _data_files(root):
         table = pq.read_table(path, columns=columns)
         if episodes is not None:
+            available.update(pc.unique(table["episode_index"]).to_pylist())
             table = table.filter(pc.is_in(table["episode_index"], value_set=pa.array(episodes, pa.int64())))
         tables.append(table)
     table = pa.concat_tables(tables)
@@ -218,7 +300,11 @@ def load_episodes(
     if episodes is not None:
         missing = sorted(set(int(e) for e in episodes) - set(ep_ids.tolist()))
         if missing:
-            raise DatasetError(f"Episodes {missing[:10]} are not in {root} (it has {len(ep_ids)} episodes).")
+            raise DatasetError(
+                f"Episodes {missing[:10]} are not in {root} (it has {len(available)} episodes"
+                + (f", indices {min(available)}-{max(available)}" if available else "")
+                + "). Pass --dataset.episodes with indices it has."
+            )
     if len(ep_ids) < 2:
         raise DatasetError(
             f"{root} has {len(ep_ids)} episode(s) to rank; curation needs at least two."
@@ -252,23 +338,47 @@ def load_episodes(
             )
 
     trunc_lengths = np.full(len(ep_ids), horizon)
+    num = len(ep_ids)
+    unsegmented = np.full(num, "", dtype=object)
+    events = np.full((num, 2), -1, dtype=np.int64)
+    gripper = gripper_full = None
+    gripper_name = None
+    levels: dict = {}
+    if grip_source is not None:
+        key = state_key if grip_source == "state" else action_key
+        width = len(state_names) if grip_source == "state" else len(action_names)
+        column = column_to_numpy(table[key], width)[:, grip_index].astype(np.float64)
+        gripper = column[rows].astype(np.float32)
+        gripper_name = f"{grip_source}:{(state_names if grip_source == 'state' else action_names)[grip_index]}"
+        gripper_full = [column[a : a + n].astype(np.float32) for a, n in zip(starts, lengths)]
     if use_labels:
         labels = take(phase_key, 1, np.int64)[..., 0]
         bounds = bounds_from_labels(labels, trunc_lengths)
+        full_labels = column_to_numpy(table[phase_key], 1).astype(np.int64)[:, 0]
+        padded = starts[:, None] + np.minimum(np.arange(int(lengths.max()))[None, :], lengths[:, None] - 1)
+        full_bounds = bounds_from_labels(full_labels[padded], lengths)
+        events[:, 0] = full_bounds[:, 2, 0]
         source = "labels"
-    else:
-        if grip is None:
-            raise DatasetError(
-                f"{root} has no phase labels ({phase_key!r} is not a feature) and no state channel "
-                f"named like 'gripper' among {state_names}, so phases cannot be found. Pass "
-                "phase_key= naming a per-frame phase-index feature, or gripper_channel= naming "
-                "the gripper channel of the state."
-            )
-        try:
-            bounds = bounds_from_gripper(states[:, :, grip], trunc_lengths)
-        except PhaseSegmentationError as err:
-            raise DatasetError(f"{root}: {err}") from None
+    elif gripper is not None:
+        found = segment_gripper(gripper_full)
+        full_bounds = found.bounds
+        bounds = np.minimum(full_bounds, horizon)
+        unsegmented = found.reason.copy()
+        # A phase that the truncation cuts away entirely leaves nothing to score.
+        events[:, 0], events[:, 1] = found.grasp, found.release
         source = "gripper"
+        ok = found.segmented
+        levels = {
+            "open_high": bool(found.open_high),
+            "start_closed": bool(2 * found.start_closed[ok].sum() > ok.sum()) if ok.any() else False,
+            "open": float(np.nanmedian(found.open_level[ok])) if ok.any() else float("nan"),
+            "hold": float(np.nanmedian(found.hold_level[ok])) if ok.any() else float("nan"),
+        }
+    else:
+        full_bounds = np.zeros((num, NUM_PHASES, 2), dtype=np.int64)
+        bounds = full_bounds.copy()
+        unsegmented[:] = "no phase labels and no gripper channel"
+        source = "none"
     assert bounds.shape == (len(ep_ids), NUM_PHASES, 2)
     return EpisodeBatch(
         episode_index=ep_ids.astype(np.int64),
@@ -282,5 +392,12 @@ def load_episodes(
         fps=float(info.get("fps", 30)),
         phase_source=source,
         root=root,
-        meta={"total_episodes": int(info.get("total_episodes", len(ep_ids))), "truncate": horizon},
+        meta={"total_episodes": int(info.get("total_episodes", len(ep_ids))), "truncate": horizon,
+              "gripper_levels": levels},
+        gripper=gripper,
+        gripper_name=gripper_name,
+        unsegmented=unsegmented,
+        events=events,
+        full_bounds=full_bounds,
+        gripper_full=gripper_full,
     )

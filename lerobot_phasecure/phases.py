@@ -8,6 +8,7 @@ dataset records them, otherwise from gripper-state transitions.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from enum import IntEnum
 
 import numpy as np
@@ -92,17 +93,31 @@ def bounds_from_labels(labels: np.ndarray, lengths: np.ndarray) -> np.ndarray:
     return bounds
 
 
-CLOSED_TOLERANCE = 0.1  # of the gripper's range: how far from open counts as closed
+CLOSED_TOLERANCE = 0.1  # of the gripper's range: how far a reading must move to count
+OPEN_BAND = 0.25  # of an episode's range: readings this close to its widest count as open
 
 
-def gripper_closed(gripper: np.ndarray, open_level: float | np.ndarray, span: float) -> np.ndarray:
-    """Which gripper readings are closed: those further than CLOSED_TOLERANCE of the
-    dataset's range from the open reading.
+def gripper_closed(
+    gripper: np.ndarray, open_level: float | np.ndarray, span: float, hold_level: float | None = None
+) -> np.ndarray:
+    """Which gripper readings are closed.
 
-    Closed is "away from open", not "past the midpoint": a gripper holding a wide object
-    (a soup can) stops far above the midpoint of its range, yet it is holding.
+    Without `hold_level` (a gripper that starts open): readings further than
+    CLOSED_TOLERANCE of the dataset's range from the open reading. Closed is "away from
+    open", not "past the midpoint": a gripper holding a wide object (a soup can) stops far
+    above the midpoint of its range, yet it is holding.
+
+    With `hold_level` (the typical reading while holding the object, known when episodes
+    start closed at rest and the rest reading says nothing about the grasp): readings on
+    the hold side of the midpoint between open and hold. A release that opens less wide
+    than the approach (an SO-101 opens to 30-39 to approach, 25-30 to release, and holds at
+    10-11) is then open, as it is.
     """
-    return np.abs(np.asarray(gripper) - open_level) > CLOSED_TOLERANCE * span
+    gripper = np.asarray(gripper)
+    if hold_level is None or not np.isfinite(hold_level):
+        return np.abs(gripper - open_level) > CLOSED_TOLERANCE * span
+    middle = 0.5 * (open_level + hold_level)
+    return (gripper - middle) * np.sign(hold_level - open_level) > 0
 
 
 def _debounce(closed: np.ndarray, min_run: int) -> np.ndarray:
@@ -119,79 +134,162 @@ def _debounce(closed: np.ndarray, min_run: int) -> np.ndarray:
     return out
 
 
-def bounds_from_gripper(
-    gripper: np.ndarray,
-    lengths: np.ndarray,
+def _first_sustained(mask: np.ndarray, min_run: int) -> int | None:
+    """The first frame of the first run of at least `min_run` True frames (a run cut short
+    by the episode's end counts), or None."""
+    if not mask.any():
+        return None
+    changes = np.flatnonzero(np.diff(mask.astype(np.int8))) + 1
+    starts = np.concatenate([[0], changes])
+    stops = np.concatenate([changes, [mask.size]])
+    for a, b in zip(starts, stops):
+        if mask[a] and (b - a >= min_run or b == mask.size):
+            return int(a)
+    return None
+
+
+@dataclass
+class GripperSegmentation:
+    """Phases found from the gripper signal, one row per episode.
+
+    Attributes:
+        bounds: (E, NUM_PHASES, 2) [start, stop) frames; all zero for an unsegmented episode.
+        grasp: (E,) frame of the grasp (the closing that follows an opening), -1 when none.
+        release: (E,) frame of the release (the next opening), -1 when none.
+        reason: (E,) why an episode has no phases ("" when it has them).
+        start_closed: (E,) whether the episode starts on the closed side of its range.
+        open_level / hold_level: (E,) the reading just before the grasp (the widest since
+            the approach opening) and the median reading while holding (NaN when none).
+        open_high: whether larger readings mean more open (the convention used).
+    """
+
+    bounds: np.ndarray
+    grasp: np.ndarray
+    release: np.ndarray
+    reason: np.ndarray
+    start_closed: np.ndarray
+    open_level: np.ndarray
+    hold_level: np.ndarray
+    open_high: bool
+
+    @property
+    def segmented(self) -> np.ndarray:
+        return self.reason == ""
+
+
+def _segment_one(g: np.ndarray, floor: float, min_run: int, descend_frames: int | None):
+    """(bounds, grasp, release, reason, start_closed, open_level, hold_level) of one
+    episode whose gripper reads larger when more open."""
+    n = g.size
+    nothing = np.zeros((NUM_PHASES, 2), dtype=np.int64)
+    if n < 4:
+        return nothing, -1, -1, "the episode is too short to find phases", False, np.nan, np.nan
+    hi, lo = float(g.max()), float(g.min())
+    span = hi - lo
+    start_closed = bool(np.median(g[: max(1, min_run)]) < lo + 0.5 * span)
+    if span <= max(floor, 1e-9):
+        return nothing, -1, -1, "the gripper never moves", start_closed, np.nan, np.nan
+    move = CLOSED_TOLERANCE * span
+    # 1. The first sustained opening: readings near the episode's widest.
+    opened = _first_sustained(_debounce(g >= hi - OPEN_BAND * span, min_run), min_run)
+    if opened is None:
+        return nothing, -1, -1, "the gripper never opens", start_closed, np.nan, np.nan
+    # 2. The grasp: the first sustained closing after it, by more than a tenth of the
+    #    range below the widest reading since the opening (a hold may stop far from shut).
+    widest = np.maximum.accumulate(g[opened:])
+    rel = _first_sustained(_debounce(g[opened:] < widest - move, min_run), min_run)
+    if rel is None:
+        return nothing, -1, -1, "the gripper never closes after opening", start_closed, np.nan, np.nan
+    grasp = opened + rel
+    open_level = float(widest[rel])
+    # 3. The release: the next sustained opening, by more than a tenth of the range above
+    #    the narrowest reading since the grasp.
+    narrowest = np.minimum.accumulate(g[grasp:])
+    rel = _first_sustained(_debounce(g[grasp:] > narrowest + move, min_run), min_run)
+    if rel is None:
+        return nothing, grasp, -1, "the gripper never re-opens after closing", start_closed, open_level, np.nan
+    release = grasp + rel
+    hold = g[grasp:release]
+    hold_level = float(np.median(hold[len(hold) // 3 :]))  # after the fingers settle
+    if grasp < 2 or release - grasp < 2:
+        return nothing, grasp, release, "the grasp is too close to the episode's start", start_closed, open_level, hold_level
+    d = descend_frames if descend_frames is not None else max(1, grasp // 10)
+    d = int(min(max(d, 1), grasp - 1))
+    lift_len = descend_frames if descend_frames is not None else max(1, (release - grasp) // 2)
+    lift_stop = min(grasp + max(1, lift_len), release, n - 1)
+    bounds = np.array([(0, grasp - d), (grasp - d, grasp), (grasp, lift_stop), (lift_stop, n)], dtype=np.int64)
+    return bounds, grasp, release, "", start_closed, open_level, hold_level
+
+
+def segment_gripper(
+    gripper: list[np.ndarray] | np.ndarray,
+    lengths: np.ndarray | None = None,
     *,
     descend_frames: int | None = None,
     min_run: int = 3,
-    closed_is_high: bool | None = None,
-) -> np.ndarray:
-    """Phase boundaries from the gripper channel, for datasets without phase labels.
+    open_high: bool | None = None,
+) -> GripperSegmentation:
+    """Phases from the gripper signal, for datasets without phase labels.
 
-    The first sustained close marks the grasp (start of LIFT); the first sustained re-open
-    after it marks the release, which lies in TRANSPORT. LIFT ends when the gripper has been closed for `descend_frames` frames or
-    at the midpoint between grasp and release, whichever is earlier. DESCEND is the stretch
-    of `descend_frames` frames before the grasp (default: a tenth of the pre-grasp part, at
-    least one frame). Runs shorter than `min_run` frames are treated as chatter.
+    Each episode is read from its whole signal, not its first frames: a gripper may start
+    open (a scripted pick) or closed at rest (a leader-follower arm such as the SO-101,
+    which rests closed, opens to approach, closes on the object and holds, opens to
+    release, and returns to rest). The grasp is the first sustained closing that follows
+    the first sustained opening (readings within a quarter of the episode's range of its
+    widest), by more than a tenth of the range; it may stop well short of fully closed.
+    The release is the next sustained opening, by more than a tenth of the range above the
+    held reading. What happens after the release (a return to rest) is ignored.
+
+    LIFT starts at the grasp and ends after `descend_frames` frames or at the midpoint
+    between grasp and release, whichever is earlier; DESCEND is the stretch of
+    `descend_frames` frames before the grasp (default: a tenth of the pre-grasp part, at
+    least one frame); PREGRASP is everything before; TRANSPORT everything after. Runs
+    shorter than `min_run` frames are chatter.
+
+    An episode whose phases cannot be found (the gripper never moves, never closes after
+    opening, never re-opens) is not an error: its bounds are all zero and `reason` says
+    why, so that the curator can rank it last.
 
     Args:
-        gripper: float array (E, T), the gripper channel (any units).
-        lengths: int array (E,) of valid frames.
-        closed_is_high: whether larger values mean closed. Default: decided per episode,
-            taking the reading at the episode's first frames as open (a pick starts open)
-            and any reading further than a tenth of the range from it as closed.
+        gripper: one float array per episode, or an (E, T) array with `lengths`.
+        lengths: valid frames per episode when `gripper` is an (E, T) array.
+        open_high: whether larger readings mean more open. Default: larger is open (a
+            finger opening, SO-101's `gripper.pos`), unless fewer than half the episodes
+            segment that way and more segment the other way.
 
     Returns:
-        int array (E, NUM_PHASES, 2) as in `bounds_from_labels`.
-
-    Raises:
-        PhaseSegmentationError: when an episode has no grasp (the gripper never closes).
+        A `GripperSegmentation`.
     """
-    gripper = np.asarray(gripper, dtype=np.float64)
-    lengths = np.asarray(lengths)
-    num_eps = gripper.shape[0]
-    bounds = np.zeros((num_eps, NUM_PHASES, 2), dtype=np.int64)
-    finite = np.isfinite(gripper)
-    lo = np.nanmin(np.where(finite, gripper, np.nan))
-    hi = np.nanmax(np.where(finite, gripper, np.nan))
-    if not np.isfinite(lo) or hi - lo < 1e-9:
-        raise PhaseSegmentationError(
-            "The gripper channel never moves, so the grasp cannot be found. Pass phase_key= "
-            "with per-frame phase labels, or gripper_channel= naming the right state channel."
+    if isinstance(gripper, np.ndarray) and gripper.ndim == 2:
+        n = np.full(gripper.shape[0], gripper.shape[1]) if lengths is None else np.asarray(lengths)
+        signals = [np.asarray(gripper[e, : int(n[e])], dtype=np.float64) for e in range(gripper.shape[0])]
+    else:
+        signals = [np.asarray(g, dtype=np.float64) for g in gripper]
+    spans = [float(np.ptp(g)) if g.size else 0.0 for g in signals]
+    # An episode whose gripper moves less than a tenth of the typical episode's does not move.
+    floor = CLOSED_TOLERANCE * float(np.median(spans)) if spans else 0.0
+
+    def run(high: bool) -> GripperSegmentation:
+        rows = [_segment_one(g if high else -g, floor, min_run, descend_frames) for g in signals]
+        sign = 1.0 if high else -1.0
+        return GripperSegmentation(
+            bounds=np.stack([r[0] for r in rows]) if rows else np.zeros((0, NUM_PHASES, 2), np.int64),
+            grasp=np.array([r[1] for r in rows], dtype=np.int64),
+            release=np.array([r[2] for r in rows], dtype=np.int64),
+            reason=np.array([r[3] for r in rows], dtype=object),
+            start_closed=np.array([r[4] for r in rows], dtype=bool),
+            open_level=sign * np.array([r[5] for r in rows], dtype=np.float64),
+            hold_level=sign * np.array([r[6] for r in rows], dtype=np.float64),
+            open_high=high,
         )
-    span = hi - lo
-    for e in range(num_eps):
-        n = int(lengths[e])
-        g = gripper[e, :n]
-        if closed_is_high is None:
-            # A pick starts open: the first frames' reading is this episode's open level.
-            closed = gripper_closed(g, np.median(g[: max(1, min_run)]), span)
-        else:
-            closed = g > hi - CLOSED_TOLERANCE * span if closed_is_high else g < lo + CLOSED_TOLERANCE * span
-        closed = _debounce(closed, min_run)
-        close_at = np.flatnonzero(closed)
-        if close_at.size == 0:
-            raise PhaseSegmentationError(
-                f"Episode row {e}: the gripper never closes, so the grasp cannot be found. "
-                "Pass phase_key= with per-frame phase labels, or gripper_channel= naming the "
-                "gripper state channel."
-            )
-        grasp = int(close_at[0])
-        reopen = np.flatnonzero(~closed[grasp:])
-        release = grasp + int(reopen[0]) if reopen.size else n
-        pre = max(grasp, 1)
-        d = descend_frames if descend_frames is not None else max(1, pre // 10)
-        d = int(min(max(d, 1), pre - 1)) if pre > 1 else 0
-        descend_start = grasp - d
-        lift_len = descend_frames if descend_frames is not None else max(1, (release - grasp) // 2)
-        lift_stop = min(grasp + max(1, lift_len), max(grasp + 1, release))
-        lift_stop = min(lift_stop, n)
-        bounds[e, 0] = (0, descend_start)
-        bounds[e, 1] = (descend_start, grasp)
-        bounds[e, 2] = (grasp, lift_stop)
-        bounds[e, 3] = (lift_stop, n)
-    return bounds
+
+    if open_high is not None:
+        return run(open_high)
+    high = run(True)
+    if 2 * high.segmented.sum() >= len(signals):
+        return high
+    low = run(False)
+    return low if low.segmented.sum() > high.segmented.sum() else high
 
 
 def phase_masks(bounds: np.ndarray, horizon: int) -> np.ndarray:

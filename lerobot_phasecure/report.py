@@ -29,8 +29,63 @@ def _table(frame: pd.DataFrame) -> str:
     return frame.to_html(index=False, float_format=lambda v: f"{v:.3f}", border=0, classes="t")
 
 
-def build_report(scores: pd.DataFrame, settings: dict, truth: pd.DataFrame | None = None) -> str:
-    """The report as one self-contained HTML page (plots inlined as PNG)."""
+def _gripper_plots(scores: pd.DataFrame, batch, plt, per_group: int = 3) -> str:
+    """The gripper signal of the best kept, the worst dropped and a few unsegmented
+    episodes, with the phase boundaries found, so a person can see whether the
+    segmentation is right on their robot."""
+    from lerobot_phasecure.phases import PHASE_NAMES
+
+    if batch is None or batch.gripper_full is None:
+        return ""
+    by_position = scores.sort_values("position")
+    row_of = {int(e): i for i, e in enumerate(batch.episode_index)}
+    kept = by_position[by_position["kept"]]
+    dropped = by_position[~by_position["kept"]]
+    unseg = by_position[by_position["unsegmented"].astype(str) != ""] if "unsegmented" in scores else by_position.iloc[:0]
+    picks = [("best kept", e) for e in kept["episode_index"].head(per_group)]
+    picks += [("worst dropped", e) for e in dropped["episode_index"].tail(per_group)[::-1]]
+    picks += [("unsegmented", e) for e in unseg["episode_index"].head(per_group) if ("worst dropped", e) not in picks]
+    if not picks:
+        return ""
+    colours = ["#dde8f6", "#f6ecd6", "#e0f2df", "#f4dfe9"]
+    fig, axes = plt.subplots(len(picks), 1, figsize=(10, 1.7 * len(picks)), squeeze=False)
+    for ax, (group, ep) in zip(axes[:, 0], picks):
+        i = row_of[int(ep)]
+        g = batch.gripper_full[i]
+        bounds = batch.full_bounds[i]
+        for p, (a, b) in enumerate(bounds):
+            if b > a:
+                ax.axvspan(a, b, color=colours[p], lw=0)
+                ax.text((a + b) / 2, 1.0, PHASE_NAMES[p], transform=ax.get_xaxis_transform(), ha="center",
+                        va="top", fontsize=6)
+        ax.plot(np.arange(len(g)), g, color="black", lw=1)
+        grasp, release = batch.events[i]
+        for frame, label, colour in ((grasp, "grasp", "green"), (release, "release", "red")):
+            if frame >= 0:
+                ax.axvline(frame, color=colour, lw=1, ls="--")
+        ax.axvline(batch.horizon, color="grey", lw=0.8, ls=":")
+        why = str(batch.unsegmented[i])
+        ax.set_title(f"episode {int(ep)} ({group}){': ' + why if why else ''}", fontsize=8, loc="left")
+        ax.tick_params(labelsize=6)
+    axes[-1, 0].set_xlabel("frame (green: grasp, red: release, dotted: truncation for scoring)", fontsize=7)
+    fig.tight_layout()
+    return (f"<h2>Gripper signal and the phases found</h2><p>Gripper channel "
+            f"<code>{html.escape(str(batch.gripper_name))}</code>; phases from "
+            f"{html.escape(batch.phase_source)}. If the shaded phases do not match what the robot did, "
+            "pass <code>--dataset.gripper_channel</code> or per-frame labels "
+            "(<code>--dataset.phase_key</code>).</p>" + _png(fig))
+
+
+def _episode_table(scores: pd.DataFrame) -> str:
+    columns = [c for c in ("episode_index", "length", "position", "kept", "lowest_segment", "grasp_frame",
+                           "release_frame", "unsegmented") if c in scores.columns]
+    frame = scores.sort_values("position")[columns].rename(columns={"lowest_segment": "ranked lowest in"})
+    return "<h2>Every episode, best first</h2>" + _table(frame)
+
+
+def build_report(scores: pd.DataFrame, settings: dict, truth: pd.DataFrame | None = None, batch=None) -> str:
+    """The report as one self-contained HTML page (plots inlined as PNG); with the
+    `EpisodeBatch` that was scored, also the gripper signal with the phases found."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -49,6 +104,11 @@ def build_report(scores: pd.DataFrame, settings: dict, truth: pd.DataFrame | Non
         f"frames, phases from {html.escape(str(settings.get('phase_source')))}.</p>",
         _table(pd.DataFrame({"segment": list(settings.get("assignments", {})), "metric": list(settings.get("assignments", {}).values())})),
     ]
+    unsegmented = settings.get("unsegmented_episodes") or {}
+    if unsegmented:
+        listed = ", ".join(f"{e} ({html.escape(r)})" for e, r in list(unsegmented.items())[:50])
+        parts.append(f"<p><b>{len(unsegmented)} episode(s) without phases</b>, ranked last in every phase: "
+                     f"{listed}{' ...' if len(unsegmented) > 50 else ''}.</p>")
 
     # Score distributions, kept against dropped.
     columns = used + ["aggregate"]
@@ -102,10 +162,12 @@ def build_report(scores: pd.DataFrame, settings: dict, truth: pd.DataFrame | Non
             f"Detection AUROC of the aggregate: {diag['auroc']:.3f}.</p>",
             _table(pd.DataFrame([{"score": k.removeprefix("score."), "auroc": v} for k, v in diag["auroc_by_column"].items()])),
         ]
+    parts.append(_gripper_plots(scores, batch, plt))
+    parts.append(_episode_table(scores))
     parts.append("</body></html>")
     return "\n".join(parts)
 
 
-def write_report(path: Path, scores: pd.DataFrame, settings: dict, truth: pd.DataFrame | None = None) -> Path:
-    atomic_write_text(Path(path), build_report(scores, settings, truth))
+def write_report(path: Path, scores: pd.DataFrame, settings: dict, truth: pd.DataFrame | None = None, batch=None) -> Path:
+    atomic_write_text(Path(path), build_report(scores, settings, truth, batch))
     return Path(path)

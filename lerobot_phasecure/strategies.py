@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 from scipy.stats import rankdata
 
+from lerobot_phasecure.errors import UsageError
 from lerobot_phasecure.metrics import METRIC_NAMES
 from lerobot_phasecure.phases import PHASE_NAMES, Phase, parse_phase
 
@@ -28,7 +29,7 @@ AGGREGATES = ("mean", "worst_phase", "weighted")
 TRAJECTORY = "trajectory"  # the segment name of the whole truncated trajectory
 
 
-class CurationConfigError(ValueError):
+class CurationConfigError(UsageError):
     """The curation settings are invalid; the message says which and what is allowed."""
 
 
@@ -72,12 +73,15 @@ class Selection:
             needed only with a threshold.
         uniform_metric: the fallback metric of the threshold variant.
         threshold: phases whose success is below it fall back to `uniform_metric`.
+        directions: {"SEGMENT.metric": -1} for a pair whose lower scores are the better
+            episodes on this dataset (`phasecure select` takes it from labels); +1 if absent.
     """
 
     phase_metrics: dict[str, str]
     phase_success: dict[str, float] = field(default_factory=dict)
     uniform_metric: str | None = None
     threshold: float | None = None
+    directions: dict[str, int] = field(default_factory=dict)
     extra: dict = field(default_factory=dict)
 
     @classmethod
@@ -94,12 +98,16 @@ class Selection:
             raise CurationConfigError(f"Selection file {path} is not valid JSON: {err}.") from None
         if not isinstance(data, dict) or not isinstance(data.get("phase_metrics"), dict):
             raise CurationConfigError(f"Selection file {path} has no 'phase_metrics' mapping of phase to metric.")
-        known = {"phase_metrics", "phase_success", "uniform_metric", "threshold"}
+        known = {"phase_metrics", "phase_success", "uniform_metric", "threshold", "directions"}
+        directions = data.get("directions") or {}
+        if not isinstance(directions, dict) or any(int(v) not in (-1, 1) for v in directions.values()):
+            raise CurationConfigError(f"Selection file {path}: 'directions' maps 'SEGMENT.metric' to 1 or -1.")
         return cls(
             phase_metrics=dict(data["phase_metrics"]),
             phase_success={k: float(v) for k, v in (data.get("phase_success") or {}).items()},
             uniform_metric=data.get("uniform_metric"),
             threshold=data.get("threshold"),
+            directions={str(k): int(v) for k, v in directions.items()},
             extra={k: v for k, v in data.items() if k not in known},
         )
 
@@ -110,6 +118,8 @@ class Selection:
             "uniform_metric": self.uniform_metric,
             "threshold": self.threshold,
         }
+        if self.directions:
+            out["directions"] = self.directions
         out.update(self.extra)
         return out
 
@@ -208,6 +218,7 @@ def make_plan(
 
 def rank_normalise(scores: np.ndarray) -> np.ndarray:
     """Ranks scaled to (0, 1], higher score = higher rank, ties averaged.
+    (`curate` sets an unsegmented episode's phase ranks to 0, below every other.)
 
     NaN scores (a segment absent from an episode) get the neutral rank 0.5, so that a
     missing phase neither rescues nor condemns an episode.

@@ -46,18 +46,22 @@ def test_so101_layout_scores_without_labels_or_videos(so101_dataset, digest):
     assert batch.phase_source == "gripper"
     assert batch.state_names[batch.gripper_channel] == "gripper.pos"
     assert len(set(batch.lengths.tolist())) > 1
-    # Every phase found, in order, none empty.
-    assert (batch.bounds[:, :, 1] > batch.bounds[:, :, 0]).all()
+    # Every phase found over the whole episode, in order, none empty; the scored bounds are
+    # those cut at the truncation length (a long episode's TRANSPORT may lie beyond it).
+    assert batch.segmented.all()
+    assert (batch.full_bounds[:, :, 1] > batch.full_bounds[:, :, 0]).all()
+    assert (batch.full_bounds[:, -1, 1] == batch.lengths).all()
+    assert (batch.bounds == np.minimum(batch.full_bounds, batch.horizon)).all()
     result = curate(so101_dataset, "uniform", metric="gripper_timing", score_all=True)
     assert len(result.kept_episodes) == 9
-    assert result.scores.filter(like="score.").notna().all().all()
+    assert result.scores.filter(regex="^score\\.(trajectory|PREGRASP|DESCEND|LIFT)\\.").notna().all().all()
     assert digest(so101_dataset) == before
 
 
 def test_gripper_channel_override(so101_dataset):
     assert load_episodes(so101_dataset, gripper_channel="gripper.pos").gripper_channel == 5
     assert load_episodes(so101_dataset, gripper_channel=5).gripper_channel == 5
-    with pytest.raises(DatasetError, match="gripper_channel='claw' is not a state channel"):
+    with pytest.raises(DatasetError, match="gripper_channel='claw' is neither a state nor an action channel"):
         load_episodes(so101_dataset, gripper_channel="claw")
 
 
@@ -105,9 +109,23 @@ def test_no_labels_and_no_gripper_names_the_fix(contaminated_dataset, tmp_path):
     shutil.copytree(contaminated_dataset, root)
     info = json.loads((root / "meta" / "info.json").read_text())
     info["features"]["observation.state"]["names"] = [f"s{i}" for i in range(7)]
+    # With the state's gripper unnamed, the action's gripper command is read instead.
     (root / "meta" / "info.json").write_text(json.dumps(info))
-    with pytest.raises(DatasetError, match="phases cannot be found. Pass phase_key=.*or gripper_channel="):
-        load_episodes(root, phase_key=None)
+    from_action = load_episodes(root, phase_key=None)
+    assert from_action.gripper_name == "action:gripper" and from_action.gripper_channel is None
+    labelled = load_episodes(contaminated_dataset)
+    assert np.abs(from_action.events[:, 0] - labelled.events[:, 0]).max() <= 2
+    assert len(curate(from_action, "uniform", metric="gripper_timing").kept_episodes) == 18
+    info["features"]["action"]["names"] = [f"a{i}" for i in range(4)]
+    (root / "meta" / "info.json").write_text(json.dumps(info))
+    batch = load_episodes(root, phase_key=None)
+    assert batch.phase_source == "none" and batch.gripper is None
+    assert set(batch.unsegmented) == {"no phase labels and no gripper channel"}
+    # A phase-based strategy has nothing to score and says what to do instead ...
+    with pytest.raises(DatasetError, match="--curation.strategy=global.*--dataset.gripper_channel="):
+        curate(batch, "uniform", metric="smoothness")
+    # ... a whole-trajectory one needs no phases and no gripper.
+    assert len(curate(batch, "global", metric="smoothness").kept_episodes) == 18
     assert load_episodes(root, phase_key=None, gripper_channel=3).phase_source == "gripper"
 
 

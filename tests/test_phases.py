@@ -6,7 +6,7 @@ import pytest
 from lerobot_phasecure.phases import (
     Phase,
     PhaseSegmentationError,
-    bounds_from_gripper,
+    segment_gripper,
     bounds_from_labels,
     labels_from_bounds,
     parse_phase,
@@ -46,11 +46,14 @@ def _gripper(close_at, open_at, n, chatter=()):
 
 def test_gripper_segmentation_finds_grasp_and_release_through_chatter():
     g = np.stack([_gripper(40, 90, 110, chatter=(55, 56)), _gripper(30, 70, 110, chatter=(10,))])
-    bounds = bounds_from_gripper(g, np.array([110, 110]))
+    found = segment_gripper(g, np.array([110, 110]))
+    bounds = found.bounds
     # LIFT starts at the grasp despite the one-frame blip at frame 10 and the two-frame
     # opening at 55-56 (shorter than the 3-frame chatter limit).
     assert bounds[0, Phase.LIFT, 0] == 40
     assert bounds[1, Phase.LIFT, 0] == 30
+    assert found.release.tolist() == [90, 70]
+    assert found.segmented.all()
     for b in bounds:
         assert b[0, 0] == 0 and b[-1, 1] == 110
         assert all(b[p, 1] == b[p + 1, 0] for p in range(3))  # contiguous
@@ -58,12 +61,55 @@ def test_gripper_segmentation_finds_grasp_and_release_through_chatter():
         assert b[Phase.TRANSPORT, 0] <= 90
 
 
-def test_gripper_that_never_closes_is_refused_with_the_fix():
-    g = np.stack([_gripper(40, 90, 100), np.full(100, 30.0)])
-    with pytest.raises(PhaseSegmentationError, match="never closes.*phase_key="):
-        bounds_from_gripper(g, np.array([100, 100]))
-    with pytest.raises(PhaseSegmentationError, match="never moves"):
-        bounds_from_gripper(np.full((2, 50), 1.0), np.array([50, 50]))
+def _rest_closed(approach, grasp, release, rest, n, *, rest_level=3.0, open_level=35.0, hold=10.5, release_level=27.0, rng=None):
+    """An SO-101-style gripper: rests closed, opens to approach, closes on the object and
+    holds well above its rest reading, opens less wide to release, returns to rest."""
+    rng = rng or np.random.default_rng(0)
+    g = np.full(n, rest_level)
+    g[approach:grasp] = open_level
+    g[grasp:release] = hold
+    g[release:rest] = release_level
+    return g + rng.normal(0, 0.4, n)
+
+
+def test_gripper_resting_closed_is_read_from_the_whole_signal():
+    rng = np.random.default_rng(1)
+    episodes = [_rest_closed(100 + 10 * i, 200 + 10 * i, 280 + 5 * i, 320, 370, rng=rng) for i in range(4)]
+    found = segment_gripper(episodes)
+    assert found.segmented.all() and found.open_high
+    assert found.start_closed.all()
+    for i, b in enumerate(found.bounds):
+        approach, grasp, release = 100 + 10 * i, 200 + 10 * i, 280 + 5 * i
+        # The grasp lies after the approach opening and before the release opening,
+        # within the three-frame chatter allowance: not the approach's opening (frame 100).
+        assert approach < found.grasp[i] < release and abs(found.grasp[i] - grasp) <= 3
+        assert abs(found.release[i] - release) <= 3
+        assert b[Phase.LIFT, 0] == found.grasp[i]
+        assert b[Phase.TRANSPORT, 0] <= found.release[i]
+        assert b[Phase.TRANSPORT, 1] == 370
+    # Held reading between rest and open: "closed" is not "near the minimum".
+    assert 9 < np.median(found.hold_level) < 12 and 33 < np.median(found.open_level) < 37
+
+
+def test_gripper_where_larger_means_closed_is_detected():
+    # The same picks with the reading inverted (some grippers report closure, not opening).
+    g = -np.stack([_gripper(40, 90, 110), _gripper(30, 70, 110), _gripper(35, 80, 110)])
+    found = segment_gripper(g)
+    assert not found.open_high
+    assert found.grasp.tolist() == [40, 30, 35] and found.release.tolist() == [90, 70, 80]
+
+
+def test_episodes_whose_phases_cannot_be_found_say_why_and_do_not_stop_the_others():
+    g = [_gripper(40, 90, 100), np.full(100, 30.0), _gripper(30, 100, 100),
+         _rest_closed(20, 60, 100, 100, 100)[:100], _gripper(35, 80, 100)]
+    g[3][60:] = 3.0  # opens to approach, then back to rest with nothing: never re-opens
+    found = segment_gripper(g)
+    assert found.reason.tolist() == [
+        "", "the gripper never moves", "the gripper never re-opens after closing",
+        "the gripper never re-opens after closing", "",
+    ]
+    assert (found.bounds[~found.segmented] == 0).all()
+    assert found.grasp[2] == 30 and found.release[2] == -1
 
 
 def test_parse_phase():

@@ -24,6 +24,8 @@ class Segments:
         source_length: (E,) the segment's length before truncation (the whole episode's
             original length for the whole trajectory).
         gripper_channel: index of the gripper channel in `states`, or None.
+        gripper: (E, L) gripper reading (from the state or the action), padded like
+            `states`, or None when the dataset has no gripper.
         motion_channels: state channels that move within episodes, gripper excluded.
         fps: sampling rate in Hz.
         context: dataset-wide reference values (gripper threshold, action range, median
@@ -39,6 +41,7 @@ class Segments:
     motion_channels: np.ndarray
     fps: float
     context: "DatasetContext"
+    gripper: np.ndarray | None = None
     cache: dict = field(default_factory=dict, repr=False)
 
     @property
@@ -80,16 +83,20 @@ class DatasetContext:
     """Dataset-wide references that let a metric score any chunk of episodes alone.
 
     Attributes:
-        gripper_open: the open gripper reading (the median first reading: a pick starts
-            open).
+        gripper_open: the open gripper reading: the median first reading when episodes
+            start open; when they start closed at rest, the median reading just before
+            the grasp.
         gripper_span: the range of the gripper readings; a reading further than a tenth
             of it from open is closed (`phases.gripper_closed`).
+        gripper_hold: when episodes start closed at rest, the median reading while
+            holding the object (readings nearer it than open are closed); NaN otherwise.
         action_low / action_high: (Da,) range of each action channel.
         median_source_length: median length of this segment before truncation.
     """
 
     gripper_open: float
     gripper_span: float
+    gripper_hold: float
     action_low: np.ndarray
     action_high: np.ndarray
     median_source_length: float
@@ -97,15 +104,21 @@ class DatasetContext:
 
 def action_and_gripper_ranges(batch: EpisodeBatch) -> dict:
     """The parts of `DatasetContext` that do not depend on the segment."""
-    if batch.gripper_channel is not None:
-        g = batch.states[:, :, batch.gripper_channel]
-        # A pick starts open: the typical first reading is the open level.
+    hold = float("nan")
+    if batch.gripper is not None:
+        g = batch.gripper
+        # A pick that starts open: the typical first reading is the open level.
         open_level, span = float(np.median(g[:, 0])), float(g.max() - g.min())
+        levels = batch.meta.get("gripper_levels") or {}
+        if levels.get("start_closed") and np.isfinite(levels.get("open", np.nan)):
+            # Episodes start closed at rest: the first reading says nothing of the grasp.
+            open_level, hold = float(levels["open"]), float(levels["hold"])
     else:
         open_level, span = float("nan"), 0.0
     return {
         "gripper_open": open_level,
         "gripper_span": span,
+        "gripper_hold": hold,
         "action_low": batch.actions.min(axis=(0, 1)).astype(np.float64),
         "action_high": batch.actions.max(axis=(0, 1)).astype(np.float64),
     }
@@ -163,6 +176,7 @@ def make_segments(
     if (start == 0).all() and (length == batch.horizon).all():
         # The whole trajectory: a view, no copy.
         states, actions = batch.states[rows], batch.actions[rows]
+        gripper = None if batch.gripper is None else batch.gripper[rows]
     else:
         frame = np.arange(width)[None, :]
         valid = frame < length[:, None]
@@ -171,6 +185,10 @@ def make_segments(
         states, actions = batch.states[rows][ep, idx], batch.actions[rows][ep, idx]
         states[~valid] = 0.0
         actions[~valid] = 0.0
+        gripper = None
+        if batch.gripper is not None:
+            gripper = batch.gripper[rows][ep, idx]
+            gripper[~valid] = 0.0
     return Segments(
         states=states,
         actions=actions,
@@ -180,6 +198,7 @@ def make_segments(
         motion_channels=motion_channels(batch) if motion is None else motion,
         fps=batch.fps,
         context=dataset_context(batch, phase) if context is None else context,
+        gripper=gripper,
     )
 
 

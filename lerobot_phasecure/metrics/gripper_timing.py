@@ -20,7 +20,8 @@ class GripperTiming(Metric):
 
     A reading is closed when it is further than a tenth of the gripper's range from the
     open reading (the one episodes start with), so holding a wide object counts as
-    closed (see `phases.gripper_closed`). Gaps in the closed signal shorter than
+    closed; when episodes start closed at rest (an SO-101), when it is nearer the held
+    reading than the open one (see `phases.gripper_closed`). Gaps in the closed signal shorter than
     `chatter_frames` frames are ignored.
     """
 
@@ -34,7 +35,7 @@ class GripperTiming(Metric):
         g = _gripper(segments)
         valid = segments.valid
         ctx = segments.context
-        closed = gripper_closed(g, ctx.gripper_open, ctx.gripper_span) if ctx.gripper_span > 1e-9 else np.zeros_like(g, bool)
+        closed = gripper_closed(g, ctx.gripper_open, ctx.gripper_span, ctx.gripper_hold) if ctx.gripper_span > 1e-9 else np.zeros_like(g, bool)
         closed &= valid
         if self.chatter_frames > 1:
             structure = np.ones((1, self.chatter_frames), dtype=bool)
@@ -48,9 +49,9 @@ class GripperTiming(Metric):
 
 
 def _gripper(segments: Segments) -> np.ndarray:
-    if segments.gripper_channel is None:
+    if segments.gripper is None:
         raise ValueError(
-            "gripper_timing needs the gripper channel, and no state channel is named like "
-            "'gripper'. Pass gripper_channel= (index or name) or choose another metric."
+            "gripper_timing needs the gripper channel, and no state or action channel is named "
+            "like 'gripper'. Pass --dataset.gripper_channel= (index or name) or choose another metric."
         )
-    return segments.states[:, :, segments.gripper_channel]
+    return segments.gripper

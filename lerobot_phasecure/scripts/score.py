@@ -25,7 +25,7 @@ def run(cfg: ScoreConfig) -> Path:
     atomic_write_text(out.with_suffix(".json"), result.settings_json())
     if cfg.report:
         truth = load_ground_truth(result.settings["dataset"])
-        write_report(out.with_suffix(".html"), result.scores, result.settings, truth)
+        write_report(out.with_suffix(".html"), result.scores, result.settings, truth, result.batch)
     print(f"Scored {len(result.scores)} episodes -> {out.with_suffix('.parquet')} (and .csv"
           f"{', .html' if cfg.report else ''}); the strategy keeps {len(result.kept_episodes)}.")
     return out
