@@ -50,6 +50,10 @@ CHUNK_SIZE = 1024
 ALL_SEGMENTS: tuple[Phase | None, ...] = (None, *Phase)
 
 
+def _few(names: list[str], count: int = 8) -> str:
+    return ", ".join(names[:count]) + (f", ... ({len(names)} in all)" if len(names) > count else "")
+
+
 def score_column(phase: Phase | None, metric: str) -> str:
     return f"score.{segment_name(phase)}.{metric}"
 
@@ -227,12 +231,6 @@ def curate(
     count = keep_count(batch.num_episodes, keep_fraction) if keep is None else int(keep)
     if count > batch.num_episodes:
         raise CurationConfigError(f"keep={count} is more than the {batch.num_episodes} episodes to rank.")
-    if any(get_metric(m).needs_gripper for _, m in plan.assignments) and batch.gripper is None:
-        raise DatasetError(
-            f"gripper_timing needs the gripper, and no state channel of {batch.state_names} nor action "
-            f"channel of {batch.action_names} is named like 'gripper'. Pass --dataset.gripper_channel= "
-            "(index or name), or choose another --curation.metric."
-        )
     segmented = batch.segmented
     unsegmented = {int(e): str(r) for e, r in zip(batch.episode_index, batch.unsegmented) if r}
     uses_phases = any(p is not None for p, _ in plan.assignments)
@@ -243,6 +241,12 @@ def curate(
             "phase to score. Use a whole-trajectory strategy, --curation.strategy=global "
             "--curation.metric=smoothness (any metric), or give the phases: --dataset.phase_key= a "
             "per-frame phase feature, or --dataset.gripper_channel= the gripper channel."
+        )
+    if any(get_metric(m).needs_gripper for _, m in plan.assignments) and batch.gripper is None:
+        raise DatasetError(
+            f"gripper_timing needs the gripper, and no state channel ({_few(batch.state_names)}) nor action "
+            "channel is named like 'gripper'. Pass --dataset.gripper_channel= (index or name), or choose another "
+            "--curation.metric."
         )
     if unsegmented:
         log.warning(

@@ -95,6 +95,7 @@ def bounds_from_labels(labels: np.ndarray, lengths: np.ndarray) -> np.ndarray:
 
 CLOSED_TOLERANCE = 0.1  # of the gripper's range: how far a reading must move to count
 OPEN_BAND = 0.25  # of an episode's range: readings this close to its widest count as open
+NOISE_MULTIPLE = 20  # a gripper's range must exceed this many median frame-to-frame steps
 
 
 def gripper_closed(
@@ -187,7 +188,10 @@ def _segment_one(g: np.ndarray, floor: float, min_run: int, descend_frames: int 
     hi, lo = float(g.max()), float(g.min())
     span = hi - lo
     start_closed = bool(np.median(g[: max(1, min_run)]) < lo + 0.5 * span)
-    if span <= max(floor, 1e-9):
+    # A gripper moves when its range stands out of the frame-to-frame noise (a resting
+    # gripper's jitter spans a few noise steps, a grasp tens of them).
+    noise = float(np.median(np.abs(np.diff(g))))
+    if span <= max(floor, NOISE_MULTIPLE * noise, 1e-9):
         return nothing, -1, -1, "the gripper never moves", start_closed, np.nan, np.nan
     move = CLOSED_TOLERANCE * span
     # 1. The first sustained opening: readings near the episode's widest.

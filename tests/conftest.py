@@ -14,7 +14,7 @@ os.environ.setdefault("HF_HUB_OFFLINE", "1")
 os.environ.setdefault("WANDB_MODE", "disabled")
 os.environ.setdefault("CUDA_VISIBLE_DEVICES", "")
 
-from lerobot_phasecure.synthetic import make_episodes, write_dataset  # noqa: E402
+from lerobot_phasecure.synthetic import make_bimanual, make_dexterous, make_episodes, write_dataset  # noqa: E402
 
 CONTAMINATED = {"num_episodes": 24, "num_defective": 18, "seed": 3}
 
@@ -48,6 +48,57 @@ def so101_dataset(tmp_path_factory) -> Path:
     info["robot_type"] = "so101_follower"
     info_path.write_text(json.dumps(info, indent=4))
     return root
+
+
+# Real-robot-shaped datasets (see PROTOCOL.md, "Real-robot recordings"). The episodes as
+# generated are kept beside each folder's path so that tests can compare with what the
+# generator did (the reader never sees them).
+REST_CLOSED = {"num_episodes": 16, "num_defective": 4, "never_grasp": 1, "seed": 11}
+
+
+@pytest.fixture(scope="session")
+def so101_rest_closed(tmp_path_factory):
+    """An SO-101 follower as recorded: `gripper.pos` in 0-100 resting closed (2-4) at the
+    start, opening to 30-39 to approach, holding at 10-11 on the object, opening to 25-30 to
+    release and returning to rest; joint-space actions; no phase labels; 4 early releases
+    and one episode that never grasps."""
+    root = tmp_path_factory.mktemp("so101_rest") / "so101_rest_closed"
+    episodes = make_episodes(
+        REST_CLOSED["num_episodes"], num_defective=REST_CLOSED["num_defective"], never_grasp=REST_CLOSED["never_grasp"],
+        seed=REST_CLOSED["seed"], joint_space=True, gripper_profile="rest_closed", transport_frames=(30, 60),
+    )
+    write_dataset(episodes, root, repo_id="someone/so101_rest_closed", with_phase_labels=False)
+    return root, episodes
+
+
+@pytest.fixture(scope="session")
+def so101_start_open(tmp_path_factory):
+    """An arm whose gripper starts open (as scripted picks do), joint space, no labels,
+    one episode that never grasps, no video features."""
+    root = tmp_path_factory.mktemp("so101_open") / "so101_start_open"
+    episodes = make_episodes(12, num_defective=3, never_grasp=1, seed=12, joint_space=True, transport_frames=(30, 60))
+    write_dataset(episodes, root, repo_id="someone/so101_start_open", with_phase_labels=False)
+    return root, episodes
+
+
+@pytest.fixture(scope="session")
+def bimanual_dataset(tmp_path_factory):
+    """Two arms, two grippers (`left_gripper.pos`, `right_gripper.pos`), no labels."""
+    root = tmp_path_factory.mktemp("bimanual") / "bimanual"
+    episodes = make_bimanual(12, num_defective=3, seed=13)
+    write_dataset(episodes, root, repo_id="someone/bimanual", with_phase_labels=False)
+    return root, episodes
+
+
+@pytest.fixture(scope="session")
+def dexterous_dataset(tmp_path_factory):
+    """Two arms with dexterous hands: keys `state` / `actions`, 34 joints, no gripper,
+    no labels; 3 jerky and 2 frozen episodes among 20."""
+    root = tmp_path_factory.mktemp("dexterous") / "dexterous"
+    episodes = make_dexterous(20, jerky=3, frozen=2, seed=14)
+    write_dataset(episodes, root, repo_id="someone/dexterous", with_phase_labels=False, state_key="state",
+                  action_key="actions")
+    return root, episodes
 
 
 def tree_digest(root: Path) -> str:
