@@ -1,0 +1,128 @@
+"""How well a selection chosen from a few labelled episodes ranks the rest.
+
+For each task's contaminated dataset: draw `good` clean and `bad` defective episodes
+(ground truth plays the person who labelled them), choose metrics with
+`phasecure select`'s `select_from_labels`, rank every episode phase-gated with that
+selection, and measure the detection AUROC on the episodes that were NOT labelled. Beside
+it, on the same unlabelled episodes: the sweep's selection (from the committed results)
+and the label-free choice (`choose_metrics`). No training, no rollouts.
+
+    python -m lerobot_phasecure.experiments.label_draws --datasets=DIR --output=results/label_selection
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from lerobot_phasecure.curation import curate
+from lerobot_phasecure.diagnostics import detection_auroc, load_ground_truth
+from lerobot_phasecure.episodes import load_episodes
+from lerobot_phasecure.io import atomic_write_frame, atomic_write_text
+from lerobot_phasecure.label_selection import select_from_labels
+from lerobot_phasecure.separation import choose_metrics
+from lerobot_phasecure.strategies import Selection
+
+
+def run_task(root: Path, sweep: Selection | None, draws: int, good: int, bad: int, seed: int) -> list[dict]:
+    batch = load_episodes(root)
+    truth = load_ground_truth(root)
+    defective = truth.loc[batch.episode_index, "defective"].to_numpy(dtype=bool)
+    clean_idx = batch.episode_index[~defective]
+    bad_idx = batch.episode_index[defective]
+    free = choose_metrics(batch)
+    rows = []
+    for draw in range(draws):
+        rng = np.random.default_rng(seed + draw)
+        labels = {"good": sorted(rng.choice(clean_idx, good, replace=False).tolist()),
+                  "bad": sorted(rng.choice(bad_idx, bad, replace=False).tolist())}
+        unlabelled = ~np.isin(batch.episode_index, labels["good"] + labels["bad"])
+        chosen = select_from_labels(batch, labels)
+        rankings = {
+            "labels:phase_gated": curate(batch, "phase_gated", selection=chosen),
+            "labels:uniform": curate(batch, "uniform", metric=chosen.uniform_metric, selection=chosen),
+            "labels:global": curate(batch, "global", metric=chosen.extra["global_metric"], selection=chosen),
+            "sweep_free:phase_gated": curate(batch, "phase_gated", phase_metrics=free["phase_metrics"]),
+            "sweep_free:global": curate(batch, "global", metric=free["global_metric"]),
+        }
+        if sweep is not None:
+            rankings["sweep:phase_gated"] = curate(batch, "phase_gated", phase_metrics=sweep.phase_metrics)
+        for name, result in rankings.items():
+            agg = result.scores["aggregate"].to_numpy()
+            rows.append({
+                "task": root.name, "draw": draw, "ranking": name,
+                "metrics": json.dumps(result.settings["assignments"]),
+                "directions": json.dumps(result.settings.get("directions") or {}),
+                "auroc_unlabelled": detection_auroc(agg[unlabelled], defective[unlabelled]),
+                "num_unlabelled": int(unlabelled.sum()),
+                "labels": json.dumps(labels) if name.startswith("labels") else "",
+            })
+    return rows
+
+
+def summarise(frame: pd.DataFrame) -> pd.DataFrame:
+    group = frame.groupby(["task", "ranking"], sort=False)["auroc_unlabelled"]
+    out = group.agg(["mean", "min", "max", "count"]).reset_index()
+    return out.rename(columns={"count": "draws"})
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--datasets", required=True, help="folder with one contaminated dataset per task")
+    parser.add_argument("--tasks", nargs="*", default=["libero_object_0", "libero_spatial_0", "libero_goal_8"])
+    parser.add_argument("--selections", default="results/paper/selection", help="the sweep's selection files")
+    parser.add_argument("--output", default="results/label_selection")
+    parser.add_argument("--draws", type=int, default=5)
+    parser.add_argument("--good", type=int, default=4)
+    parser.add_argument("--bad", type=int, default=4)
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args(argv)
+    rows = []
+    for task in args.tasks:
+        root = Path(args.datasets) / task
+        if not (root / "meta" / "info.json").is_file():
+            print(f"skip {task}: no dataset at {root}", file=sys.stderr)
+            continue
+        sel_path = Path(args.selections) / f"{task}.json"
+        sweep = Selection.load(sel_path) if sel_path.is_file() else None
+        rows += run_task(root, sweep, args.draws, args.good, args.bad, args.seed)
+    frame = pd.DataFrame(rows)
+    out = Path(args.output)
+    atomic_write_frame(frame, out / "draws.csv")
+    summary = summarise(frame)
+    atomic_write_frame(summary, out / "summary.csv")
+    command = "python -m lerobot_phasecure.experiments.label_draws " + " ".join(argv if argv is not None else sys.argv[1:])
+    text = [
+        "# Metrics chosen from a few labelled episodes: detection on the rest",
+        "",
+        f"{args.draws} draws of {args.good} clean + {args.bad} defective labelled episodes per task (ground truth "
+        "plays the labeller); AUROC of each ranking at putting clean above defective episodes, on the "
+        "episodes not labelled. `labels:*` use the metrics `phasecure select` chose from the draw; "
+        "`sweep:phase_gated` the sweep's selection (train and roll out in simulation, `results/paper/selection`); "
+        "`sweep_free:*` the label-free choice (`choose_metrics`). The sweep and sweep-free selections do not "
+        "depend on the draw; their range comes from which episodes are left unlabelled.",
+        "",
+        f"Command: `{command}` on {platform.machine()} ({platform.processor() or 'CPU'}), datasets from "
+        "`phasecure generate --action_noise=0.3 --seed=0` (80 episodes, 64 early release).",
+        "",
+        "| task | ranking | mean AUROC | min | max | draws |",
+        "|---|---|---|---|---|---|",
+    ]
+    for r in summary.itertuples():
+        text.append(f"| {r.task} | {r.ranking} | {r.mean:.3f} | {r.min:.3f} | {r.max:.3f} | {r.draws} |")
+    chosen = frame[frame.ranking == "labels:phase_gated"][["task", "draw", "metrics", "directions"]]
+    text += ["", "Metrics chosen per draw (phase-gated):", "", "| task | draw | metrics | flipped |", "|---|---|---|---|"]
+    text += [f"| {r.task} | {r.draw} | {r.metrics} | {r.directions} |" for r in chosen.itertuples()]
+    atomic_write_text(out / "README.md", "\n".join(text) + "\n")
+    print("\n".join(text))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
