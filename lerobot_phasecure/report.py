@@ -110,6 +110,8 @@ def build_report(scores: pd.DataFrame, settings: dict, truth: pd.DataFrame | Non
         parts.append(f"<p><b>{len(unsegmented)} episode(s) without phases</b>, ranked last in every phase: "
                      f"{listed}{' ...' if len(unsegmented) > 50 else ''}.</p>")
 
+    parts.append(_gripper_plots(scores, batch, plt))
+
     # Score distributions, kept against dropped.
     columns = used + ["aggregate"]
     fig, axes = plt.subplots(1, len(columns), figsize=(3.2 * len(columns), 2.6), squeeze=False)
@@ -162,7 +164,6 @@ def build_report(scores: pd.DataFrame, settings: dict, truth: pd.DataFrame | Non
             f"Detection AUROC of the aggregate: {diag['auroc']:.3f}.</p>",
             _table(pd.DataFrame([{"score": k.removeprefix("score."), "auroc": v} for k, v in diag["auroc_by_column"].items()])),
         ]
-    parts.append(_gripper_plots(scores, batch, plt))
     parts.append(_episode_table(scores))
     parts.append("</body></html>")
     return "\n".join(parts)
