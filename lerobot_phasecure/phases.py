@@ -309,3 +309,76 @@ def labels_from_bounds(bounds: np.ndarray, horizon: int) -> np.ndarray:
     for phase in Phase:
         labels[masks[:, phase]] = phase
     return labels
+
+
+class GripperPhaseTracker:
+    """The phase of a running episode from the gripper reading alone, frame by frame: what a
+    phase-conditioned policy needs at deployment on a robot that records no phase.
+
+    It applies `segment_gripper`'s rules causally, with the dataset's levels in place of
+    the episode's own (unknown until it ends): PREGRASP until the gripper has opened
+    (within a quarter of the range of the dataset's open reading) and then closed by more
+    than a tenth of the range for `min_run` frames; LIFT from then for `lift_frames`
+    frames, or until the gripper re-opens; TRANSPORT after. DESCEND is defined offline as
+    the stretch just before the grasp, which is known only once the grasp has happened, so
+    the tracker never reports it (those frames read PREGRASP), and it reports the grasp
+    `min_run - 1` frames after `segment_gripper` puts it.
+
+    Args:
+        open_level: the dataset's open reading; hold_level is not needed.
+        span: the typical range of an episode's readings.
+        lift_frames: LIFT's typical length in the training data.
+        open_high: whether larger readings mean more open.
+    """
+
+    def __init__(self, open_level: float, span: float, lift_frames: int, *, min_run: int = 3, open_high: bool = True):
+        self.sign = 1.0 if open_high else -1.0
+        self.open_level = self.sign * float(open_level)
+        self.span = float(span)
+        self.lift_frames = max(1, int(lift_frames))
+        self.min_run = int(min_run)
+        self.reset()
+
+    @classmethod
+    def from_batch(cls, batch) -> "GripperPhaseTracker":
+        """The tracker for episodes like those of an `EpisodeBatch` read without labels."""
+        levels = (batch.meta or {}).get("gripper_levels") or {}
+        if batch.gripper_full is None or not levels or not batch.segmented.any():
+            raise PhaseSegmentationError(
+                "The tracker needs a dataset whose phases were found from its gripper (no labels, a gripper "
+                "channel, at least one segmented episode)."
+            )
+        ok = np.flatnonzero(batch.segmented)
+        spans = [float(np.ptp(batch.gripper_full[i])) for i in ok]
+        lift = batch.full_bounds[ok, Phase.LIFT, 1] - batch.full_bounds[ok, Phase.LIFT, 0]
+        return cls(levels["open"], float(np.median(spans)), int(np.median(lift)), open_high=levels["open_high"])
+
+    def reset(self) -> None:
+        """Start a new episode."""
+        self.phase = Phase.PREGRASP
+        self._opened = False
+        self._run = 0
+        self._extreme = -np.inf
+        self._in_phase = 0
+
+    def update(self, reading: float) -> Phase:
+        """Advance by one frame; returns the frame's phase."""
+        g = self.sign * float(reading)
+        move = CLOSED_TOLERANCE * self.span
+        if self.phase == Phase.PREGRASP:
+            if not self._opened:
+                self._run = self._run + 1 if g >= self.open_level - OPEN_BAND * self.span else 0
+                if self._run >= self.min_run:
+                    self._opened, self._run, self._extreme = True, 0, g
+            else:
+                self._extreme = max(self._extreme, g)
+                self._run = self._run + 1 if g < self._extreme - move else 0
+                if self._run >= self.min_run:
+                    self.phase, self._run, self._in_phase, self._extreme = Phase.LIFT, 0, 0, g
+        elif self.phase == Phase.LIFT:
+            self._in_phase += 1
+            self._extreme = min(self._extreme, g)
+            self._run = self._run + 1 if g > self._extreme + move else 0
+            if self._in_phase >= self.lift_frames or self._run >= self.min_run:
+                self.phase = Phase.TRANSPORT
+        return self.phase

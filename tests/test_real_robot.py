@@ -200,3 +200,22 @@ def test_rest_closed_gripper_timing_sees_the_early_release(so101_rest_closed):
     result = curate(root, "global", metric="gripper_timing", phase="LIFT",
                     keep=REST_CLOSED["num_episodes"] - REST_CLOSED["num_defective"] - REST_CLOSED["never_grasp"])
     assert result.dropped_episodes == np.flatnonzero(episodes.defective).tolist()
+
+
+def test_the_online_tracker_follows_the_offline_phases_causally(so101_rest_closed):
+    from lerobot_phasecure.phases import GripperPhaseTracker, labels_from_bounds
+
+    root, _ = so101_rest_closed
+    batch = load_episodes(root)
+    tracker = GripperPhaseTracker.from_batch(batch)
+    agree = []
+    for i in np.flatnonzero(batch.segmented):
+        offline = labels_from_bounds(batch.full_bounds[i : i + 1], int(batch.lengths[i]))[0]
+        offline[offline == Phase.DESCEND] = Phase.PREGRASP  # known only in hindsight
+        tracker.reset()
+        online = np.array([tracker.update(g) for g in batch.gripper_full[i]])
+        lift = int(np.argmax(online == Phase.LIFT))
+        assert batch.events[i, 0] <= lift <= batch.events[i, 0] + tracker.min_run  # never before the grasp
+        assert (np.diff(online) >= 0).all() and online[-1] == Phase.TRANSPORT
+        agree.append((online == offline).mean())
+    assert min(agree) > 0.85
