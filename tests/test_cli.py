@@ -26,7 +26,9 @@ def test_score_writes_table_and_report(contaminated_dataset, tmp_path):
     phasecure("score", f"--dataset.root={contaminated_dataset}", f"--output={out}")
     table = pd.read_parquet(out.with_suffix(".parquet"))
     assert len(table) == 24 and "score.LIFT.gripper_timing" in table
-    pd.testing.assert_frame_equal(table, pd.read_csv(out.with_suffix(".csv")), check_dtype=False)
+    csv = pd.read_csv(out.with_suffix(".csv"))
+    csv["unsegmented"] = csv["unsegmented"].fillna("")  # an empty reason reads back as NaN
+    pd.testing.assert_frame_equal(table, csv, check_dtype=False)
     html = out.with_suffix(".html").read_text()
     assert "Against ground truth" in html and "Length confound check" in html and "data:image/png" in html
 
