@@ -8,14 +8,17 @@ in one pass over the files:
 - `data/`: every source data file that holds a kept episode is read once, its kept rows
   written to the same chunk/file location, with `episode_index` mapped to the new
   0-based indices (in source order), `index` renumbered from 0 in file order and
-  `task_index` mapped to the new task table. The column types and the Hugging Face
-  schema metadata are the source's.
+  `task_index` mapped to the new task table. Column types are the source's; the schema's
+  Hugging Face metadata is what LeRobot writes (the features, without the source's
+  fingerprint).
 - `meta/episodes/`: one row per kept episode with its tasks, length, data file and
   `dataset_from_index`/`dataset_to_index` offsets; the per-episode statistics columns are
   taken from the source's `meta/episodes` table, read once, as `delete_episodes` takes
   them (so, as there, the statistics of `episode_index` and `index` are the source's).
 - `meta/stats.json`: LeRobot's own `aggregate_stats` over the kept episodes' statistics.
-- `meta/tasks.parquet`: the tasks the kept episodes use, in the source's order.
+- `meta/tasks.parquet`: the tasks the kept episodes use, numbered in the source's order
+  (`delete_episodes` numbers them in the order of a Python `set` of strings, which
+  changes from run to run; the task of every frame is the same either way).
 - `meta/info.json`: the source's, with `total_episodes`, `total_frames`, `total_tasks`
   and `splits` updated (storage settings such as `chunks_size` and
   `data_files_size_in_mb` are kept; `delete_episodes` resets them to LeRobot's defaults).
@@ -29,9 +32,10 @@ when every episode they hold is kept. A video file that mixes kept and dropped e
 needs a re-encode: the writer refuses it (`VideoDatasetError`) and the caller uses
 LeRobot's `delete_episodes` (see `lerobot_phasecure.export`).
 
-Only public functions present in LeRobot 0.6 and 0.7 are used: `aggregate_stats` and
-`compute_episode_stats` (`lerobot.datasets.compute_stats`) and
-`get_hf_features_from_features` (`lerobot.datasets.feature_utils`).
+Of LeRobot it uses `aggregate_stats` and `compute_episode_stats`
+(`lerobot.datasets.compute_stats`, in LeRobot 0.6 and 0.7), loaded so as not to import
+torch (see `lerobot_stats_functions`), and, for a data layout other than the one LeRobot
+records, `get_hf_features_from_features` (`lerobot.datasets.feature_utils`).
 """
 
 from __future__ import annotations
@@ -195,6 +199,140 @@ def _check_extra_values(name: str, info: dict, values: dict, kept: list[int], le
     return checked
 
 
+def _output_schema(source: pa.Schema, out_features: dict, extra: set[str]) -> pa.Schema:
+    """The data files' schema as LeRobot writes it: one field per non-video feature in
+    info.json order, the source column's own arrow type (new features: the type of their
+    dtype), and the Hugging Face `info.features` metadata without the source's fingerprint."""
+    names = [k for k, f in out_features.items() if f.get("dtype") != "video"]
+    hf = json.loads(source.metadata[b"huggingface"]) if source.metadata and b"huggingface" in source.metadata else None
+    simple = all(tuple(out_features[k]["shape"]) == (1,) for k in extra)
+    if hf is None or not simple or any(k not in hf["info"]["features"] for k in names if k not in extra):
+        # Not the layout LeRobot records: build the schema with LeRobot itself.
+        from lerobot.datasets.feature_utils import get_hf_features_from_features
+
+        built = get_hf_features_from_features(
+            {k: {**v, "shape": tuple(v["shape"])} for k, v in out_features.items()}
+        ).arrow_schema
+        fields = [source.field(f.name) if f.name in source.names and f.name not in extra else f for f in built]
+        return pa.schema(fields, metadata=built.metadata)
+    hf_features = {
+        k: {"dtype": out_features[k]["dtype"], "_type": "Value"} if k in extra else hf["info"]["features"][k]
+        for k in names
+    }
+    metadata = {b"huggingface": json.dumps({"info": {"features": hf_features}}).encode()}
+    fields = [
+        pa.field(k, pa.from_numpy_dtype(np.dtype(out_features[k]["dtype"]))) if k in extra else source.field(k)
+        for k in names
+    ]
+    return pa.schema(fields, metadata=metadata)
+
+
+# --- LeRobot's statistics functions, without importing its torch-bound package ---------
+#
+# `lerobot.datasets.compute_stats` imports the whole `lerobot.datasets` package and with it
+# torch: 4-5 s and some 800 MB of resident memory, most of a curated copy's cost. Its
+# `aggregate_stats` and `compute_episode_stats` (for numeric features) need numpy only, so
+# they are loaded from the installed LeRobot's own source file: the two functions and the
+# module-level definitions they use, compiled with numpy. Any other import they name (image
+# loading, for image features) binds to a stand-in that imports the real module when
+# first called. Where the file cannot be read this way, or LeRobot is already imported,
+# the real module is used.
+
+_STATS_FUNCTIONS = ("aggregate_stats", "compute_episode_stats")
+_PURE_MODULES = {"numpy", "math", "logging", "collections", "collections.abc", "typing", "__future__"}
+_stats_cache: dict[str, object] = {}
+
+
+def _lazy_attribute(module: str, name: str):
+    def call(*args, **kwargs):
+        import importlib
+
+        return getattr(importlib.import_module(module), name)(*args, **kwargs)
+
+    call.__name__ = name
+    return call
+
+
+def _load_stats_from_source(path: Path) -> dict:
+    import ast
+
+    tree = ast.parse(path.read_text(), filename=str(path))
+    defs: dict[str, ast.stmt] = {}
+    imports: dict[str, ast.stmt] = {}
+    future = [n for n in tree.body if isinstance(n, ast.ImportFrom) and n.module == "__future__"]
+    for node in tree.body:
+        if isinstance(node, (ast.FunctionDef, ast.ClassDef)):
+            defs[node.name] = node
+        elif isinstance(node, ast.Assign):
+            for target in node.targets:
+                if isinstance(target, ast.Name):
+                    defs[target.id] = node
+        elif isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name):
+            defs[node.target.id] = node
+        elif isinstance(node, (ast.Import, ast.ImportFrom)) and node not in future:
+            for alias in node.names:
+                imports[(alias.asname or alias.name).split(".")[0]] = node
+    needed, todo, used_imports = [], list(_STATS_FUNCTIONS), {}
+    while todo:
+        name = todo.pop()
+        if name in needed:
+            continue
+        if name not in defs:
+            raise LookupError(name)
+        needed.append(name)
+        for sub in ast.walk(defs[name]):
+            if isinstance(sub, ast.Name) and isinstance(sub.ctx, ast.Load):
+                if sub.id in defs:
+                    todo.append(sub.id)
+                elif sub.id in imports:
+                    used_imports[sub.id] = imports[sub.id]
+    namespace: dict = {"__name__": f"{__name__}._lerobot_compute_stats", "__file__": str(path)}
+    for bound, node in used_imports.items():
+        if isinstance(node, ast.Import):
+            module = next(a.name for a in node.names if (a.asname or a.name).split(".")[0] == bound)
+            if module.split(".")[0] not in _PURE_MODULES and module not in _PURE_MODULES:
+                raise ImportError(module)
+            exec(compile(ast.Module(body=[node], type_ignores=[]), str(path), "exec"), namespace)
+        else:
+            module = node.module or ""
+            if node.level:
+                module = "lerobot.datasets" + ("." + module if module else "")
+            alias = next(a for a in node.names if (a.asname or a.name) == bound)
+            if module in _PURE_MODULES:
+                exec(compile(ast.Module(body=[node], type_ignores=[]), str(path), "exec"), namespace)
+            else:
+                namespace[bound] = _lazy_attribute(module, alias.name)
+    body = future + [node for node in tree.body if any(defs.get(n) is node for n in needed)]
+    exec(compile(ast.Module(body=body, type_ignores=[]), str(path), "exec"), namespace)
+    return {name: namespace[name] for name in _STATS_FUNCTIONS}
+
+
+def lerobot_stats_functions():
+    """LeRobot's `aggregate_stats` and `compute_episode_stats` (a namespace with both, and
+    `origin`: "module" when from the imported module, else the source file read)."""
+    import importlib.util
+    import sys
+    from types import SimpleNamespace
+
+    module = sys.modules.get("lerobot.datasets.compute_stats")
+    if module is None and "functions" not in _stats_cache:
+        try:
+            spec = importlib.util.find_spec("lerobot")
+            path = Path(next(iter(spec.submodule_search_locations))) / "datasets" / "compute_stats.py"
+            _stats_cache["functions"] = (_load_stats_from_source(path), str(path))
+        except Exception as err:  # a layout this loader does not know: import LeRobot
+            logger.debug("Importing lerobot.datasets.compute_stats (%s)", err)
+            _stats_cache["functions"] = None
+    cached = _stats_cache.get("functions")
+    if module is None and cached is not None:
+        functions, path = cached
+        return SimpleNamespace(**functions, origin=path)
+    from lerobot.datasets import compute_stats
+
+    return SimpleNamespace(aggregate_stats=compute_stats.aggregate_stats,
+                           compute_episode_stats=compute_stats.compute_episode_stats, origin="module")
+
+
 def write_episode_subset(
     source_root: str | Path,
     kept_episodes: list[int],
@@ -217,9 +355,7 @@ def write_episode_subset(
     Returns:
         A `SubsetSummary`.
     """
-    from lerobot.datasets.compute_stats import aggregate_stats, compute_episode_stats
-    from lerobot.datasets.feature_utils import get_hf_features_from_features
-
+    stats_fns = lerobot_stats_functions()
     source_root = Path(source_root)
     output_dir = Path(output_dir)
     info = _read_json(source_root / INFO_PATH)
@@ -294,14 +430,12 @@ def write_episode_subset(
     offsets = np.concatenate([[0], np.cumsum(lengths)[:-1]]).astype(np.int64)
     for name, per_ep in extra_values.items():
         extra_flat[name] = np.concatenate([per_ep[e] for e in kept])
-    # The schema LeRobot writes: its Hugging Face metadata (not the source's fingerprint),
-    # with each source column's own arrow type.
-    hf_schema = get_hf_features_from_features(
-        {k: {**v, "shape": tuple(v["shape"])} for k, v in out_features.items()}
-    ).arrow_schema
+    data_path = info.get("data_path") or DEFAULT_DATA_PATH
+    first = data_path.format(chunk_index=int(kept_table.column("data/chunk_index")[0].as_py()),
+                             file_index=int(kept_table.column("data/file_index")[0].as_py()))
+    hf_schema = _output_schema(pq.read_schema(source_root / first), out_features, set(extra_features))
 
     output_dir.mkdir(parents=True, exist_ok=False)
-    data_path = info.get("data_path") or DEFAULT_DATA_PATH
 
     # data/: each source file holding a kept episode, once, in path order.
     chunk_col = kept_table.column("data/chunk_index").to_numpy()
@@ -368,8 +502,8 @@ def write_episode_subset(
         np.minimum.at(ep_from, new_ep, new_index)
         np.maximum.at(ep_to, new_ep, new_index + 1)
         np.add.at(ep_rows, new_ep, 1)
-        ep_chunk[np.unique(new_ep)] = chunk
-        ep_file[np.unique(new_ep)] = file
+        present = np.unique(new_ep)
+        ep_chunk[present], ep_file[present] = chunk, file
         global_index += n
     if (ep_rows != lengths).any():
         bad = [kept[i] for i in np.flatnonzero(ep_rows != lengths)[:5]]
@@ -384,7 +518,7 @@ def write_episode_subset(
 
     # Per-episode statistics: the source's columns, plus the extra features'.
     extra_stats = {
-        name: [compute_episode_stats({name: per_ep[e]}, {name: out_features[name]})[name] for e in kept]
+        name: [stats_fns.compute_episode_stats({name: per_ep[e]}, {name: out_features[name]})[name] for e in kept]
         for name, per_ep in extra_values.items()
     }
     columns: dict[str, pa.Array | pa.ChunkedArray] = {
@@ -427,7 +561,7 @@ def write_episode_subset(
     for i, row in enumerate(stats_rows):
         for feature, rows in extra_stats.items():
             row[feature] = rows[i]
-    aggregated = aggregate_stats(stats_rows)
+    aggregated = stats_fns.aggregate_stats(stats_rows)
     ordered = {k: aggregated[k] for k in out_features if k in aggregated}
     _write_json(_serialise(ordered), output_dir / STATS_PATH)
 

@@ -477,3 +477,54 @@ write_curated_dataset({str(without_phases)!r}, CurationResult([0, 1, 2], list(ra
     write_curated_dataset(without_phases, _result([0, 1, 2], 10), tmp_path / "curated")
     assert not list(tmp_path.glob(".curated.tmp-*"))
     assert (tmp_path / "curated" / "meta" / "info.json").is_file()
+
+
+# --- LeRobot's statistics functions, loaded without torch --------------------------------
+
+
+def test_stats_functions_from_lerobots_source_equal_the_module(tmp_path):
+    """The functions the writer compiles from LeRobot's compute_stats.py give what the
+    imported module gives; and a fresh process that writes a copy never imports torch."""
+    from lerobot.datasets import compute_stats
+
+    from lerobot_phasecure.dataset_writer import _load_stats_from_source
+
+    loaded = _load_stats_from_source(Path(compute_stats.__file__))
+    rng = np.random.default_rng(3)
+    features = {"s": {"dtype": "float32", "shape": (3,)}, "p": {"dtype": "int64", "shape": (1,)}}
+    episodes = [{"s": rng.normal(size=(n, 3)).astype(np.float32), "p": rng.integers(0, 4, (n, 1))}
+                for n in (40, 75, 120)]
+    ours = [loaded["compute_episode_stats"](e, features) for e in episodes]
+    theirs = [compute_stats.compute_episode_stats(e, features) for e in episodes]
+    for a, b in zip([*ours, loaded["aggregate_stats"](ours)], [*theirs, compute_stats.aggregate_stats(theirs)]):
+        assert a.keys() == b.keys()
+        for feature in b:
+            assert a[feature].keys() == b[feature].keys()
+            for stat in b[feature]:
+                np.testing.assert_array_equal(a[feature][stat], b[feature][stat])
+
+
+def test_a_copy_does_not_import_torch(without_phases, tmp_path):
+    """(And the phase statistics it computes there are LeRobot's: compared in-process.)"""
+    code = f"""
+import sys
+import numpy as np
+import pyarrow.parquet as pq
+from lerobot_phasecure.dataset_writer import lerobot_stats_functions, write_episode_subset
+lengths = pq.read_table({str(without_phases / "meta" / "episodes")!r}).column("length").to_numpy()
+phases = {{e: np.arange(lengths[e]) * 4 // lengths[e] for e in (0, 3, 4)}}
+write_episode_subset({str(without_phases)!r}, [0, 3, 4], {str(tmp_path / "out")!r},
+                     extra_features={{"observation.phase": (phases, {PHASE_FEATURE!r})}})
+assert lerobot_stats_functions().origin.endswith("compute_stats.py"), lerobot_stats_functions().origin
+print("torch" in sys.modules, any(m.startswith("lerobot.datasets") for m in sys.modules))
+"""
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.split() == ["False", "False"]
+    lengths = pq.read_table(without_phases / "meta" / "episodes").column("length").to_numpy()
+    phases = {e: np.arange(lengths[e]) * 4 // lengths[e] for e in (0, 3, 4)}
+    write_episode_subset(without_phases, [0, 3, 4], tmp_path / "in_process",
+                         extra_features={PHASE_KEY: (phases, dict(PHASE_FEATURE))})
+    for part in ("meta/stats.json", "meta/info.json"):
+        assert (tmp_path / "out" / part).read_text() == (tmp_path / "in_process" / part).read_text()
+    assert pq.read_table(tmp_path / "out" / "meta" / "episodes").equals(
+        pq.read_table(tmp_path / "in_process" / "meta" / "episodes"))
