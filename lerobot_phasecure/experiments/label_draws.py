@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import sys
 from pathlib import Path
@@ -108,8 +109,9 @@ def main(argv: list[str] | None = None) -> int:
         "`sweep_free:*` the label-free choice (`choose_metrics`). The sweep and sweep-free selections do not "
         "depend on the draw; their range comes from which episodes are left unlabelled.",
         "",
-        f"Command: `{command}` on {platform.machine()} ({platform.processor() or 'CPU'}), datasets from "
-        "`phasecure generate --action_noise=0.3 --seed=0` (80 episodes, 64 early release).",
+        f"Command: `{command}` on {platform.machine()} Linux, {os.cpu_count()} CPU cores, no GPU; the datasets "
+        "are those of `phasecure reproduce --config=paper` (`phasecure generate --output_dir=DIR "
+        "--action_noise=0.3 --seed=0`: 80 episodes, 64 with early release).",
         "",
         "| task | ranking | mean AUROC | min | max | draws |",
         "|---|---|---|---|---|---|",
