@@ -60,6 +60,7 @@ EPISODES_PATH = EPISODES_DIR + "/chunk-{chunk_index:03d}/file-{file_index:03d}.p
 DEFAULT_DATA_PATH = "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet"
 DEFAULT_FEATURE_KEYS = ("timestamp", "frame_index", "episode_index", "index", "task_index")
 MB = 1024**2
+BATCH_ROWS = 65536  # rows read, filtered and written at a time
 
 logger = logging.getLogger(__name__)
 
@@ -110,12 +111,21 @@ def _next_chunk_file(chunk: int, file: int, chunks_size: int) -> tuple[int, int]
     return chunk, file
 
 
+def _read_parquet(path: Path) -> pa.Table:
+    """A parquet file as one table, read batch by batch: LeRobot writes one row group per
+    episode (data) or per ten (meta/episodes), and `pq.read_table` over thousands of small
+    row groups takes several times the time and the memory."""
+    with pq.ParquetFile(path) as handle:
+        schema = handle.schema_arrow
+        return pa.Table.from_batches(list(handle.iter_batches(batch_size=BATCH_ROWS)), schema=schema)
+
+
 def read_episodes_table(root: Path) -> pa.Table:
     """Every `meta/episodes` parquet file of a dataset as one table, in episode order."""
     paths = sorted((Path(root) / EPISODES_DIR).glob("*/*.parquet"))
     if not paths:
         raise FileNotFoundError(f"{root} has no {EPISODES_DIR}/*/*.parquet files.")
-    tables = [pq.read_table(p) for p in paths]
+    tables = [_read_parquet(p) for p in paths]
     table = pa.concat_tables(tables, promote_options="permissive") if len(tables) > 1 else tables[0]
     order = np.argsort(table.column("episode_index").to_numpy(), kind="stable")
     return table.take(pa.array(order))
@@ -333,6 +343,52 @@ def lerobot_stats_functions():
                            compute_episode_stats=compute_stats.compute_episode_stats, origin="module")
 
 
+def _reindex_batch(table: pa.Table, rel: str, start: int, new_of_old: np.ndarray, new_task_of_old: np.ndarray,
+                   schema: pa.Schema, extra_flat: dict, offsets: np.ndarray, lengths: np.ndarray,
+                   out_features: dict) -> tuple[pa.Table | None, np.ndarray, np.ndarray]:
+    """The kept rows of one batch of a data file, re-indexed from `start`, in `schema`
+    (None when the batch holds no kept row), with their new episode and frame indices."""
+    total, max_task = len(new_of_old), len(new_task_of_old) - 1
+    old_ep = table.column("episode_index").to_numpy()
+    new_ep = np.where((old_ep >= 0) & (old_ep < total), new_of_old[np.clip(old_ep, 0, total - 1)], -1)
+    mask = new_ep >= 0
+    if not mask.any():
+        return None, new_ep[:0], new_ep[:0]
+    if not mask.all():
+        table = table.filter(pa.array(mask))
+        new_ep = new_ep[mask]
+    new_index = np.arange(start, start + table.num_rows, dtype=np.int64)
+    old_task = table.column("task_index").to_numpy()
+    if (old_task < 0).any() or (old_task > max_task).any() or (new_task_of_old[old_task] < 0).any():
+        raise ValueError(f"{rel}: a kept frame has a task_index that its episode does not list.")
+    replaced = {
+        "episode_index": pa.array(new_ep, pa.int64()),
+        "index": pa.array(new_index, pa.int64()),
+        "task_index": pa.array(new_task_of_old[old_task], pa.int64()),
+    }
+    if extra_flat:
+        frame = table.column("frame_index").to_numpy()
+        if (frame < 0).any() or (frame >= lengths[new_ep]).any():
+            raise ValueError(f"{rel}: frame_index outside its episode's length.")
+        rows = offsets[new_ep] + frame
+        for name, flat in extra_flat.items():
+            values = flat[rows]
+            if tuple(out_features[name]["shape"]) == (1,):
+                replaced[name] = pa.array(values.reshape(-1))
+            else:
+                replaced[name] = pa.array(list(values))
+    fields, columns = [], []
+    for fld in schema:
+        if fld.name in table.column_names and fld.name not in extra_flat:
+            fld = table.schema.field(fld.name)
+        elif fld.name not in replaced:
+            raise ValueError(f"{rel} has no column {fld.name!r}.")
+        column = replaced[fld.name] if fld.name in replaced else table.column(fld.name)
+        fields.append(fld)
+        columns.append(column if column.type == fld.type else column.cast(fld.type))
+    return pa.Table.from_arrays(columns, schema=pa.schema(fields, metadata=schema.metadata)), new_ep, new_index
+
+
 def write_episode_subset(
     source_root: str | Path,
     kept_episodes: list[int],
@@ -415,8 +471,7 @@ def write_episode_subset(
         raise ValueError(f"Episodes list tasks {sorted(missing)} absent from {TASKS_PATH}.")
     new_tasks = [t for _, t in sorted(src_task_names.items()) if t in used]
     new_task_of = {t: i for i, t in enumerate(new_tasks)}
-    max_task = max(src_task_names) if src_task_names else -1
-    new_task_of_old = np.full(max_task + 1, -1, dtype=np.int64)
+    new_task_of_old = np.full(max(src_task_names, default=-1) + 1, -1, dtype=np.int64)
     for old, name in src_task_names.items():
         new_task_of_old[old] = new_task_of.get(name, -1)
 
@@ -454,57 +509,31 @@ def write_episode_subset(
     written = []
     for chunk, file in files:
         rel = data_path.format(chunk_index=chunk, file_index=file)
-        table = pq.read_table(source_root / rel)
-        old_ep = table.column("episode_index").to_numpy()
-        in_range = (old_ep >= 0) & (old_ep < total)
-        new_ep = np.where(in_range, new_of_old[np.clip(old_ep, 0, total - 1)], -1)
-        mask = new_ep >= 0
-        if not mask.any():
-            continue
-        if not mask.all():
-            table = table.filter(pa.array(mask))
-            new_ep = new_ep[mask]
-        n = table.num_rows
-        new_index = np.arange(global_index, global_index + n, dtype=np.int64)
-        old_task = table.column("task_index").to_numpy()
-        if (old_task < 0).any() or (old_task > max_task).any() or (new_task_of_old[old_task] < 0).any():
-            raise ValueError(f"{rel}: a kept frame has a task_index that its episode does not list.")
-        replaced = {
-            "episode_index": pa.array(new_ep, pa.int64()),
-            "index": pa.array(new_index, pa.int64()),
-            "task_index": pa.array(new_task_of_old[old_task], pa.int64()),
-        }
-        if extra_flat:
-            frame = table.column("frame_index").to_numpy()
-            if (frame < 0).any() or (frame >= lengths[new_ep]).any():
-                raise ValueError(f"{rel}: frame_index outside its episode's length.")
-            rows = offsets[new_ep] + frame
-            for name, flat in extra_flat.items():
-                vals = flat[rows]
-                if tuple(out_features[name]["shape"]) == (1,):
-                    replaced[name] = pa.array(vals.reshape(-1))
-                else:
-                    replaced[name] = pa.array(list(vals))
-        fields, columns = [], []
-        for fld in hf_schema:
-            if fld.name in table.column_names and fld.name not in extra_flat:
-                fld = table.schema.field(fld.name)
-            elif fld.name not in replaced:
-                raise ValueError(f"{rel} has no column {fld.name!r}.")
-            column = replaced.get(fld.name, table.column(fld.name) if fld.name in table.column_names else None)
-            fields.append(fld)
-            columns.append(column if column.type == fld.type else column.cast(fld.type))
-        out = pa.Table.from_arrays(columns, schema=pa.schema(fields, metadata=hf_schema.metadata))
-        dst = output_dir / rel
-        dst.parent.mkdir(parents=True, exist_ok=True)
-        pq.write_table(out, dst, compression="snappy", use_dictionary=True)
-        written.append(rel)
-        np.minimum.at(ep_from, new_ep, new_index)
-        np.maximum.at(ep_to, new_ep, new_index + 1)
-        np.add.at(ep_rows, new_ep, 1)
-        present = np.unique(new_ep)
-        ep_chunk[present], ep_file[present] = chunk, file
-        global_index += n
+        writer = None
+        try:
+            with pq.ParquetFile(source_root / rel) as handle:
+                for batch in handle.iter_batches(batch_size=BATCH_ROWS):
+                    out, new_ep, new_index = _reindex_batch(
+                        pa.Table.from_batches([batch]), rel, global_index, new_of_old, new_task_of_old,
+                        hf_schema, extra_flat, offsets, lengths, out_features)
+                    if out is None:
+                        continue
+                    if writer is None:
+                        dst = output_dir / rel
+                        dst.parent.mkdir(parents=True, exist_ok=True)
+                        writer = pq.ParquetWriter(dst, out.schema, compression="snappy", use_dictionary=True)
+                    writer.write_table(out)
+                    np.minimum.at(ep_from, new_ep, new_index)
+                    np.maximum.at(ep_to, new_ep, new_index + 1)
+                    np.add.at(ep_rows, new_ep, 1)
+                    present = np.unique(new_ep)
+                    ep_chunk[present], ep_file[present] = chunk, file
+                    global_index += out.num_rows
+        finally:
+            if writer is not None:
+                writer.close()
+        if writer is not None:
+            written.append(rel)
     if (ep_rows != lengths).any():
         bad = [kept[i] for i in np.flatnonzero(ep_rows != lengths)[:5]]
         raise ValueError(f"Episodes {bad}: data rows differ from their length in {EPISODES_DIR}.")
