@@ -152,7 +152,7 @@ def clean_stale_staging(output: Path) -> tuple[list[Path], list[Path]]:
                 removed.append(folder)
                 logger.warning("Removed %s, the staging folder of a run that died (pid %s).", folder, owner["pid"])
                 continue
-        if alive is None:
+        if alive is not True:  # another host's, no owner record, or could not be removed
             reported.append(folder)
             who = f"pid {owner.get('pid')} on {owner.get('hostname')}" if owner else "an unknown run"
             logger.warning("Left %s, a staging folder of %s; remove it by hand if that run is over.", folder, who)
