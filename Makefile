@@ -14,7 +14,7 @@ PYTHON312 ?= $(shell for c in python3.12 $$(pyenv root 2>/dev/null)/versions/3.1
 .PHONY: setup demo test bench clean
 
 $(STAMP): pyproject.toml
-	@if [ -z "$(PYTHON312)" ]; then echo "error: Python 3.12 not found (LeRobot 0.6.1 needs it). Install it (e.g. 'pyenv install 3.12' or 'uv python install 3.12') or pass PYTHON312=/path/to/python3.12." >&2; exit 1; fi
+	@if [ -z "$(PYTHON312)" ]; then echo "error: Python 3.12 not found (LeRobot 0.7 needs it). Install it (e.g. 'pyenv install 3.12' or 'uv python install 3.12') or pass PYTHON312=/path/to/python3.12." >&2; exit 1; fi
 	$(PYTHON312) -m venv $(VENV)
 	$(PY) -m pip install --upgrade pip
 	$(PY) -m pip install -e ".[libero,training,ray,test]"

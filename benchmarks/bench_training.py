@@ -52,7 +52,7 @@ def lerobot_train(dataset_root: Path, steps: int, batch_size: int, output_dir: P
     exe = Path(sys.executable).parent / "lerobot-train"
     cmd = [
         str(exe), "--policy.type=phase_mlp", "--dataset.repo_id=local/bench", f"--dataset.root={dataset_root}",
-        "--policy.device=cpu", f"--steps={steps}", f"--batch_size={batch_size}", "--wandb.enable=false",
+        "--policy.device=cpu", f"--steps={steps}", f"--batch_size={batch_size}", "--trackio.enable=false",
         f"--output_dir={output_dir}", "--policy.push_to_hub=false", "--num_workers=0", f"--save_freq={steps}",
         f"--log_freq={max(1, steps // 4)}", "--seed=0",
     ]  # fmt: skip

@@ -5,13 +5,21 @@ and `install()` then
 
 1. swaps LeRobot's `DatasetConfig` in `TrainPipelineConfig` for `FilteredDatasetConfig`,
    the same dataclass plus the filter options, so `lerobot-train --dataset.filter=...`
-   parses and the options land in the run's `train_config.json`;
+   parses and the options land in the run's `train_config.json` (LeRobot 0.7 still has no
+   hook for dataset options: draccus rejects an unknown one);
 2. resolves the filter into `dataset.episodes` while the configuration is built, before
    any dataset is, by calling `lerobot_phasecure.curate` (the function `phasecure curate`
-   calls); the kept list is saved as `filter_kept_episodes`, so a resumed run reuses it
-   instead of ranking again;
+   calls) on the episodes LeRobot itself would train on: `--dataset.episodes` minus
+   `--dataset.exclude_episodes`, resolved by LeRobot's own `resolve_episode_indices` (0.7).
+   The kept list is saved as `filter_kept_episodes`, so a resumed run reuses it instead of
+   ranking again;
 3. wraps LeRobot's `make_train_eval_datasets` so that the normalisation statistics of a
-   filtered run are aggregated over the episodes it trains on, not the whole dataset.
+   filtered run are aggregated over the episodes it trains on, not the whole dataset
+   (LeRobot 0.7's `make_dataset` still keeps the whole dataset's `meta.stats` when episodes
+   are selected).
+
+Supported: LeRobot 0.7.x (`SUPPORTED_LEROBOT`, the same range as the package's
+dependency). On any other version `install()` raises with the reason and what to install.
 """
 
 
@@ -20,7 +28,10 @@ import logging
 from dataclasses import dataclass
 from pathlib import Path
 
-SUPPORTED_LEROBOT = ("0.6.",)
+# The LeRobot releases the filter is written against and tested on; pyproject.toml's
+# dependency (`lerobot[dataset]>=0.7.1,<0.8`) names the same range.
+# A PEP 440 specifier; a test checks that pyproject.toml's pins say the same.
+SUPPORTED_LEROBOT = ">=0.7.1,<0.8"
 FILTERS = ("none", "global", "uniform", "phase_gated")
 
 _installed = False
@@ -36,14 +47,28 @@ def _lerobot_version() -> str:
     return version("lerobot")
 
 
+def unsupported_lerobot_message(found: str) -> str | None:
+    """Why LeRobot `found` cannot run this plugin, or None when it can."""
+    from packaging.specifiers import SpecifierSet
+    from packaging.version import InvalidVersion, Version
+
+    try:
+        if SpecifierSet(SUPPORTED_LEROBOT).contains(Version(found), prereleases=True):
+            return None
+    except InvalidVersion:
+        pass
+    return (
+        f"lerobot-phasecure supports LeRobot 0.7.x ({SUPPORTED_LEROBOT}), found {found}. "
+        f"Upgrade with: pip install 'lerobot[dataset]{SUPPORTED_LEROBOT}' "
+        "(LeRobot 0.6 is no longer supported), or curate first with `phasecure curate` and train "
+        "on the curated copy with your LeRobot."
+    )
+
+
 def check_lerobot_version() -> None:
-    found = _lerobot_version()
-    if not found.startswith(SUPPORTED_LEROBOT):
-        raise RuntimeError(
-            f"lerobot-phasecure's --dataset.filter supports LeRobot {', '.join(v + 'x' for v in SUPPORTED_LEROBOT)}, "
-            f"found {found}. Install lerobot==0.6.1, or curate first with `phasecure curate` and "
-            "train on the curated copy."
-        )
+    message = unsupported_lerobot_message(_lerobot_version())
+    if message is not None:
+        raise RuntimeError(message)
 
 
 def kept_episode_stats(root: str | Path, episodes: list[int]) -> dict:
@@ -81,13 +106,29 @@ def _check_filter(name: str) -> None:
 
 def _dataset_location(cfg) -> str:
     if cfg.root:
-        return str(cfg.root)
+        # LeRobot 0.7: with a subfolder, the dataset lives in root/subfolder.
+        return str(Path(cfg.root) / cfg.subfolder) if cfg.subfolder else str(cfg.root)
+    if cfg.subfolder:
+        raise FilterError(
+            "--dataset.filter with --dataset.subfolder needs --dataset.root (the local copy of the repository)."
+        )
     return cfg.repo_id
 
 
+def source_episodes(cfg, total_episodes: int) -> list[int] | None:
+    """The episodes the filter ranks: those LeRobot would train on without it, i.e.
+    `--dataset.episodes` minus `--dataset.exclude_episodes`, resolved by LeRobot's own
+    `resolve_episode_indices` (None: every episode)."""
+    from lerobot.datasets.utils import resolve_episode_indices
+
+    return resolve_episode_indices(cfg.episodes, total_episodes, cfg.exclude_episodes)
+
+
 def resolve(cfg) -> list[int] | None:
-    """The episode list of a `FilteredDatasetConfig`'s filter (None for `none`)."""
+    """The episode list of a `FilteredDatasetConfig`'s filter (None for `none`); sets
+    `cfg.filter_source_episodes` to the episodes it ranked."""
     from lerobot_phasecure.curation import curate
+    from lerobot_phasecure.episodes import DatasetError, read_info, resolve_root
     from lerobot_phasecure.strategies import CurationConfigError
 
     _check_filter(cfg.filter)
@@ -104,8 +145,13 @@ def resolve(cfg) -> list[int] | None:
         else:
             selection = text
     try:
+        root = resolve_root(_dataset_location(cfg))
+        episodes = source_episodes(cfg, int(read_info(root)["total_episodes"]))
+        if episodes is not None and not episodes:
+            raise FilterError("--dataset.filter: --dataset.episodes / --dataset.exclude_episodes leave no episode to rank.")
+        cfg.filter_source_episodes = None if episodes is None else list(episodes)
         result = curate(
-            _dataset_location(cfg),
+            root,
             cfg.filter,
             metric=cfg.filter_metric,
             phase_metrics=phase_metrics,
@@ -113,12 +159,14 @@ def resolve(cfg) -> list[int] | None:
             threshold=cfg.filter_threshold,
             aggregate=cfg.filter_aggregate,
             keep_fraction=cfg.filter_keep,
-            episodes=cfg.episodes,
+            episodes=episodes,
             state_key=cfg.filter_state_key,
             action_key=cfg.filter_action_key,
             phase_key=cfg.filter_phase_key,
+            gripper_channel=cfg.filter_gripper_channel,
+            truncate=cfg.filter_truncate,
         )
-    except CurationConfigError as err:
+    except (CurationConfigError, DatasetError) as err:
         raise FilterError(f"--dataset.filter: {err}") from None
     logging.info(
         "phasecure filter %s kept %d of %d episodes", cfg.filter, len(result.kept_episodes), result.settings["num_episodes"]
@@ -153,8 +201,16 @@ def _make_filtered_config_class():
         filter_state_key: str = "observation.state"
         filter_action_key: str = "action"
         filter_phase_key: str | None = "observation.phase"
-        # Set by the filter: the episodes it ranked and the ones it kept. A resumed run
-        # reads them from train_config.json and trains on the same episodes.
+        # Gripper channel of the state, by index or name (default: the first channel whose
+        # name contains "gripper"), e.g. "gripper.pos" on an SO-101 or an index on a robot
+        # whose channels have no such name. Used by gripper_timing and, on a dataset without
+        # phase labels, by the gripper-transition segmentation.
+        filter_gripper_channel: str | None = None
+        # Frames kept per episode before scoring (default: the shortest episode's length).
+        filter_truncate: int | None = None
+        # Set by the filter: the episodes it ranked (`episodes` minus `exclude_episodes`;
+        # None: all) and the ones it kept. A resumed run reads them from train_config.json
+        # and trains on the same episodes.
         filter_source_episodes: list[int] | None = None
         filter_kept_episodes: list[int] | None = None
 
@@ -169,7 +225,8 @@ def _make_filtered_config_class():
                 # Resolved before (a resumed run): train on exactly those episodes again.
                 self.episodes = list(self.filter_kept_episodes)
                 return
-            self.filter_source_episodes = None if self.episodes is None else list(self.episodes)
+            if self.filter_truncate is not None and self.filter_truncate < 1:
+                raise FilterError(f"--dataset.filter_truncate must be at least 1 frame; got {self.filter_truncate}.")
             kept = resolve(self)
             self.filter_kept_episodes = kept
             self.episodes = list(kept)

@@ -7,16 +7,22 @@ lerobot-eval resets rollout i with seed `--seed + i`; a seed from 2**30 = 107374
 the rollouts inside the testbed's evaluation range (`testbed.seeds`), disjoint from every
 demonstration's placement. (lerobot-eval's default, 1000, lies in the demonstration range.)
 
-Each sub-environment wraps `testbed.env.LiberoPickPlaceEnv` with the testbed's online
-`PhaseTracker`, and builds the policy's frame with `testbed.env.policy_observation`, exactly
-as the testbed's own evaluator (`testbed.rollout.run_episode`) does: what a policy sees under
-lerobot-eval is what it sees under `phasecure eval`.
+LeRobot 0.7 builds every environment from its config's `sim_settings()` (`lerobot.sim`):
+this config names LeRobot's `gym` integration and the Gymnasium id `GYM_ID`, which this
+module registers on import (the integration imports the package named before the slash, the
+plugin shim `lerobot_policy_phasecure`, when the id is unknown, so a worker process finds it
+too). Each environment wraps
+`testbed.env.LiberoPickPlaceEnv` with the testbed's online `PhaseTracker`, and builds the
+policy's frame with `testbed.env.policy_observation`, exactly as the testbed's own evaluator
+(`testbed.rollout.run_episode`) does: what a policy sees under lerobot-eval is what it sees
+under `phasecure eval`.
 
-LeRobot's `preprocess_observation` keeps only a fixed set of gym keys, so the frame travels
-as `agent_pos` (-> `observation.state`) and `robot_state.phase` (-> `observation.robot_state`);
-the environment's preprocessor (`PhaseObservationProcessorStep`) moves the phase to
-`observation.phase`. An episode ends at LIBERO's success (reported as `is_success`) or at the
-task's horizon.
+LeRobot maps the gym observation to its keys (`canonical_observation`): `agent_pos` ->
+`observation.state`, `phase` -> `observation.phase` (as float32), `pixels` ->
+`observation.image` (a top-down sketch for lerobot-eval's videos; the simulation is
+state-only and the policy does not read it). The environment's preprocessor
+(`PhaseObservationProcessorStep`) turns the phase back into an int64 index. An episode ends
+at LIBERO's success (reported as `is_success`) or at the task's horizon.
 """
 
 from __future__ import annotations
@@ -34,7 +40,10 @@ from lerobot.processor import ObservationProcessorStep, PolicyProcessorPipeline,
 from lerobot.utils.constants import ACTION, OBS_STATE
 
 PHASE_KEY = "observation.phase"
-ROBOT_STATE_KEY = "observation.robot_state"
+# `<package>/<name>`: LeRobot's gym integration imports the package before the slash when the
+# id is not registered yet (an env worker process); importing the plugin shim imports this
+# module, which registers the id (below).
+GYM_ID = "lerobot_policy_phasecure/TestbedPickPlace-v0"
 
 
 class TestbedGymEnv(gym.Env):
@@ -63,7 +72,8 @@ class TestbedGymEnv(gym.Env):
         self.observation_space = spaces.Dict(
             {
                 "agent_pos": spaces.Box(-np.inf, np.inf, (len(STATE_NAMES),), np.float32),
-                "robot_state": spaces.Dict({"phase": spaces.Box(0, 3, (1,), np.int64)}),
+                "phase": spaces.Box(0, 3, (1,), np.int64),
+                "pixels": spaces.Box(0, 255, (self.render_size, self.render_size, 3), np.uint8),
             }
         )
         self.action_space = spaces.Box(-1.0, 1.0, (len(ACTION_NAMES),), np.float32)
@@ -78,7 +88,7 @@ class TestbedGymEnv(gym.Env):
         # is rebuilt with the tracked phase and progress, as in testbed.rollout.run_episode.
         phase, progress = self._tracker.update(policy_observation(raw, 0, 0.0)["observation.state"])
         frame = policy_observation(raw, int(phase), progress)
-        return {"agent_pos": frame["observation.state"], "robot_state": {"phase": frame["observation.phase"]}}
+        return {"agent_pos": frame["observation.state"], "phase": frame["observation.phase"], "pixels": self.render()}
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
@@ -97,7 +107,8 @@ class TestbedGymEnv(gym.Env):
 
     def render(self) -> np.ndarray:
         """A top-down sketch (uint8 HxWx3) for lerobot-eval's videos: target (blue), object
-        (green), end effector (red; yellow when the fingers are under 2 cm apart).
+        (green), end effector (red; yellow when the fingers are under 2 cm apart). It is
+        also the observation's `pixels` (LeRobot 0.7 renders videos from the observation).
 
         The environment is built without a camera, so this is drawn from positions only.
         """
@@ -124,15 +135,16 @@ class TestbedGymEnv(gym.Env):
 @ProcessorStepRegistry.register(name="phasecure_phase_observation")
 @dataclass
 class PhaseObservationProcessorStep(ObservationProcessorStep):
-    """Moves the tracked phase from `observation.robot_state["phase"]` to `observation.phase` (int64, (B, 1))."""
+    """Turns the tracked phase `observation.phase` back into an int64 index, (B, 1) (LeRobot's
+    simulation layer hands every non-image observation over as float32)."""
 
     def observation(self, observation: dict) -> dict:
         import torch
 
         observation = dict(observation)
-        robot_state = observation.pop(ROBOT_STATE_KEY, None)
-        if robot_state is not None:
-            observation[PHASE_KEY] = torch.as_tensor(robot_state["phase"]).long().reshape(-1, 1)
+        if PHASE_KEY in observation:
+            phase = torch.as_tensor(observation[PHASE_KEY])
+            observation[PHASE_KEY] = phase.round().long().reshape(-1, 1)
         return observation
 
     def transform_features(self, features):
@@ -153,39 +165,51 @@ class PhasecureLiberoEnvConfig(EnvConfig):
     task: str | None = "libero_object_0"
     fps: int = 20
     episode_length: int | None = None
+    # The policy-side features (lerobot-eval replaces them with what the built env describes).
     features: dict[str, PolicyFeature] = field(
         default_factory=lambda: {
             ACTION: PolicyFeature(type=FeatureType.ACTION, shape=(4,)),
-            "agent_pos": PolicyFeature(type=FeatureType.STATE, shape=(14,)),
-            "phase": PolicyFeature(type=FeatureType.STATE, shape=(1,)),
+            OBS_STATE: PolicyFeature(type=FeatureType.STATE, shape=(14,)),
+            PHASE_KEY: PolicyFeature(type=FeatureType.STATE, shape=(1,)),
         }
-    )
-    features_map: dict[str, str] = field(
-        default_factory=lambda: {ACTION: ACTION, "agent_pos": OBS_STATE, "phase": PHASE_KEY}
     )
 
     @property
     def package_name(self) -> str:
-        return "lerobot_phasecure"
+        return GYM_ID.split("/")[0]
+
+    @property
+    def gym_id(self) -> str:
+        return GYM_ID
 
     @property
     def gym_kwargs(self) -> dict:
         return {"task": self.task, "episode_length": self.episode_length}
 
-    def create_envs(self, n_envs: int, use_async_envs: bool = False):
+    def sim_settings(self) -> dict:
+        """LeRobot's `gym` integration building `TestbedGymEnv` (delta end-effector actions)."""
+        from lerobot_phasecure.testbed.env import ACTION_NAMES, STATE_NAMES
+
         if self.task is None:
             raise ValueError("--env.task must name a testbed task, e.g. libero_object_0.")
-        env_cls = gym.vector.AsyncVectorEnv if (use_async_envs and n_envs > 1) else gym.vector.SyncVectorEnv
-        kwargs = self.gym_kwargs
-
-        def make_one():
-            return TestbedGymEnv(**kwargs)
-
-        extra: dict = {"context": "forkserver"} if env_cls is gym.vector.AsyncVectorEnv else {}
-        from gymnasium.vector import AutoresetMode
-
-        vec = env_cls([make_one for _ in range(n_envs)], autoreset_mode=AutoresetMode.SAME_STEP, **extra)
-        return {self.type: {0: vec}}
+        if "," in self.task:
+            raise ValueError(f"--env.task names one testbed task, e.g. libero_object_0; got {self.task!r}.")
+        return {
+            "type": "gym",
+            "task": self.task,
+            "fps": self.fps,
+            "control_mode": "delta",
+            "semantics": "phasecure-libero-delta-v1",
+            "state_names": tuple(STATE_NAMES),
+            "action_names": tuple(ACTION_NAMES),
+            "kwargs": {"gym_id": self.gym_id, "gym_kwargs": self.gym_kwargs, "disable_env_checker": True},
+        }
 
     def get_env_processors(self):
         return PolicyProcessorPipeline(steps=[PhaseObservationProcessorStep()]), PolicyProcessorPipeline(steps=[])
+
+
+if GYM_ID not in gym.registry:
+    # order_enforce=False: gym.make returns the env itself, whose attributes (task_description,
+    # _max_episode_steps) LeRobot reads.
+    gym.register(GYM_ID, entry_point=TestbedGymEnv, order_enforce=False, disable_env_checker=True)

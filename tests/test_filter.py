@@ -22,10 +22,10 @@ SELECTION = {"PREGRASP": "isolation_forest", "DESCEND": "knn_distance", "LIFT": 
 
 
 def train(dataset, out, *args, check=True):
-    env = {**os.environ, "HF_HUB_OFFLINE": "1", "WANDB_MODE": "disabled", "CUDA_VISIBLE_DEVICES": ""}
+    env = {**os.environ, "HF_HUB_OFFLINE": "1", "CUDA_VISIBLE_DEVICES": ""}
     cmd = [LEROBOT_TRAIN, "--dataset.repo_id=local/pick_place", f"--dataset.root={dataset}",
            "--policy.type=phase_mlp", "--policy.device=cpu", "--policy.push_to_hub=false", "--steps=2",
-           "--batch_size=8", "--num_workers=0", "--wandb.enable=false", "--save_freq=2", f"--output_dir={out}", *args]
+           "--batch_size=8", "--num_workers=0", "--trackio.enable=false", "--save_freq=2", f"--output_dir={out}", *args]
     proc = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=600)
     if check and proc.returncode != 0:
         raise AssertionError(f"lerobot-train failed:\n{proc.stdout[-3000:]}\n{proc.stderr[-5000:]}")
@@ -73,14 +73,17 @@ def test_phase_gated_reads_the_sweep_selection_and_ranks_only_given_episodes(con
     Selection(phase_metrics=SELECTION, phase_success={p: 0.9 for p in SELECTION}, uniform_metric="gripper_timing",
               threshold=0.6).save(selection)
     subset = list(range(0, 24, 2))
+    excluded = [4, 10, 11]  # LeRobot 0.7's --dataset.exclude_episodes, applied before ranking (11 is not in subset)
+    ranked = [e for e in subset if e not in excluded]
     out = tmp_path / "gated"
     train(contaminated_dataset, out, "--dataset.filter=phase_gated", f"--dataset.filter_phase_metrics={selection}",
-          "--dataset.filter_keep=0.5", f"--dataset.episodes={json.dumps(subset)}")
+          "--dataset.filter_keep=0.5", f"--dataset.episodes={json.dumps(subset)}",
+          f"--dataset.exclude_episodes={json.dumps(excluded)}")
     config, stats = trained_on(out)
-    expected = curate(contaminated_dataset, "phase_gated", selection=selection, keep_fraction=0.5, episodes=subset)
-    assert config["filter_source_episodes"] == subset
-    assert config["episodes"] == expected.kept_episodes and len(expected.kept_episodes) == 6
-    assert set(config["episodes"]) <= set(subset)
+    expected = curate(contaminated_dataset, "phase_gated", selection=selection, keep_fraction=0.5, episodes=ranked)
+    assert config["filter_source_episodes"] == ranked and config["exclude_episodes"] == excluded
+    assert config["episodes"] == expected.kept_episodes and len(expected.kept_episodes) == 5
+    assert set(config["episodes"]) <= set(ranked)
     assert_stats_over(stats, contaminated_dataset, expected.kept_episodes)
 
 
@@ -122,3 +125,81 @@ def test_filter_errors_name_the_problem(contaminated_dataset, options, message):
     dataset_filter.install()
     with pytest.raises(FilterError, match=message):
         dataset_filter.FilteredDatasetConfig(repo_id="local/pick_place", root=str(contaminated_dataset), **options)
+
+
+def test_gripper_channel_and_truncate_reach_curate(so101_dataset):
+    """Real-robot layout (no phase labels, joint-space state, episodes of different lengths):
+    the filter passes --dataset.filter_gripper_channel and --dataset.filter_truncate on."""
+    from lerobot_phasecure import filter as dataset_filter
+
+    dataset_filter.install()
+    options = {"filter": "uniform", "filter_metric": "gripper_timing", "filter_phase_key": None,
+               "filter_gripper_channel": "gripper.pos", "filter_truncate": 60}
+    cfg = dataset_filter.FilteredDatasetConfig(repo_id="someone/so101_pick", root=str(so101_dataset), **options)
+    expected = curate(so101_dataset, "uniform", metric="gripper_timing", phase_key=None, gripper_channel="gripper.pos",
+                      truncate=60)
+    assert cfg.episodes == cfg.filter_kept_episodes == expected.kept_episodes
+    assert expected.settings["truncate"] == 60
+    by_index = dataset_filter.FilteredDatasetConfig(repo_id="someone/so101_pick", root=str(so101_dataset),
+                                                    **{**options, "filter_gripper_channel": "5"})
+    assert by_index.episodes == cfg.episodes  # gripper.pos is state channel 5
+    with pytest.raises(FilterError, match="gripper_channel='wrist' is not a state channel"):
+        dataset_filter.FilteredDatasetConfig(repo_id="someone/so101_pick", root=str(so101_dataset),
+                                             **{**options, "filter_gripper_channel": "wrist"})
+    with pytest.raises(FilterError, match="truncate"):
+        dataset_filter.FilteredDatasetConfig(repo_id="someone/so101_pick", root=str(so101_dataset),
+                                             **{**options, "filter_truncate": 100_000})
+
+
+def test_exclude_episodes_are_not_ranked(contaminated_dataset):
+    from lerobot_phasecure import filter as dataset_filter
+
+    dataset_filter.install()
+    clean = clean_indices(contaminated_dataset)
+    cfg = dataset_filter.FilteredDatasetConfig(repo_id="local/pick_place", root=str(contaminated_dataset),
+                                               filter="uniform", filter_metric="gripper_timing", filter_keep=0.25,
+                                               exclude_episodes=clean[:2])
+    assert cfg.filter_source_episodes == [e for e in range(24) if e not in clean[:2]]
+    assert not set(cfg.episodes) & set(clean[:2]) and len(cfg.episodes) == 5  # 25% of 22
+    with pytest.raises(FilterError, match="leave no episode"):
+        dataset_filter.FilteredDatasetConfig(repo_id="local/pick_place", root=str(contaminated_dataset),
+                                             filter="uniform", filter_metric="gripper_timing", episodes=[1, 2],
+                                             exclude_episodes=[1, 2])
+
+
+def test_supported_lerobot_range_matches_the_package_pins():
+    import tomllib
+
+    from lerobot_phasecure.filter import SUPPORTED_LEROBOT, unsupported_lerobot_message
+
+    project = tomllib.loads((Path(__file__).resolve().parents[1] / "pyproject.toml").read_text())["project"]
+    pins = [d for d in project["dependencies"] + project["optional-dependencies"]["training"]
+            if d.startswith("lerobot[")]
+    assert len(pins) == 2 and all(d.split("]", 1)[1] == SUPPORTED_LEROBOT for d in pins), pins
+    from importlib.metadata import version
+
+    assert unsupported_lerobot_message(version("lerobot")) is None  # the installed LeRobot is a supported one
+    for ok in ("0.7.1", "0.7.3", "0.7.2rc1"):
+        assert unsupported_lerobot_message(ok) is None, ok
+    for old in ("0.6.1", "0.7.0", "0.8.0", "1.0.0"):
+        assert f"found {old}" in unsupported_lerobot_message(old), old
+
+
+def test_lerobot_0_6_stops_with_the_reason(monkeypatch):
+    """LeRobot 0.6 (or any version outside the range) is not supported: the filter refuses
+    to install, and a lerobot-train command line that asks for this plugin stops with the
+    reason instead of LeRobot's bare 'unrecognized arguments'."""
+    from lerobot_phasecure import filter as dataset_filter
+    from lerobot_phasecure import plugin
+
+    monkeypatch.setattr(dataset_filter, "_lerobot_version", lambda: "0.6.1")
+    monkeypatch.setattr(dataset_filter, "_installed", False)
+    with pytest.raises(RuntimeError, match=r"supports LeRobot 0\.7\.x .*found 0\.6\.1.*pip install"):
+        dataset_filter.install()
+    for argv in (["lerobot-train", "--dataset.filter=uniform"], ["lerobot-train", "--policy.type", "phase_mlp"],
+                 ["lerobot-eval", "--env.type=phasecure_libero"]):
+        monkeypatch.setattr(sys, "argv", argv)
+        with pytest.raises(SystemExit, match="found 0.6.1"):
+            plugin.register()
+    monkeypatch.setattr(sys, "argv", ["lerobot-train", "--policy.type=act"])
+    plugin.register()  # another policy: a warning, nothing registered, no stop

@@ -28,21 +28,34 @@ def test_env_type_is_registered_by_plugin_discovery():
 
     assert EnvConfig.get_choice_class("phasecure_libero") is PhasecureLiberoEnvConfig
     cfg = PhasecureLiberoEnvConfig(task="libero_object_0")
-    assert cfg.features_map["phase"] == "observation.phase"
+    assert set(cfg.features) == {"action", "observation.state", "observation.phase"}
+    # LeRobot 0.7 builds envs from sim_settings(): its gym integration, our registered id.
+    import gymnasium as gym
+    from lerobot.sim import SimSettings
+
+    settings = SimSettings(**cfg.sim_settings())
+    assert settings.type == "gym" and settings.kwargs["gym_id"] in gym.registry
+    assert settings.kwargs["gym_kwargs"] == {"task": "libero_object_0", "episode_length": None}
+    with pytest.raises(ValueError, match="one testbed task"):
+        PhasecureLiberoEnvConfig(task="libero_object_0,libero_goal_8").sim_settings()
 
 
-def test_env_preprocessor_moves_the_phase_to_observation_phase():
-    from lerobot.envs.utils import preprocess_observation
+def test_env_preprocessor_turns_the_phase_back_into_an_index():
+    from lerobot.envs.utils import prepare_canonical_observation
+    from lerobot.sim.integrations.gym import canonical_observation
 
     from lerobot_phasecure.lerobot_env import PhasecureLiberoEnvConfig
 
-    # A vectorised gym observation of two sub-environments, as TestbedGymEnv emits it.
-    gym_obs = {"agent_pos": np.zeros((2, 14), np.float32), "robot_state": {"phase": np.array([[1], [3]], np.int64)}}
+    # Two sub-environments' gym observations, as TestbedGymEnv emits them, through LeRobot 0.7's
+    # simulation layer (canonical keys, float32 non-image observations, then a batch of tensors).
+    frames = [canonical_observation({"agent_pos": np.zeros(14, np.float32), "phase": np.array([p], np.int64),
+                                     "pixels": np.zeros((96, 96, 3), np.uint8)}) for p in (1, 3)]
+    assert frames[0]["observation.phase"].dtype == np.float32
+    batch = prepare_canonical_observation({k: np.stack([f[k] for f in frames]) for k in frames[0]})
     env_pre, _ = PhasecureLiberoEnvConfig().get_env_processors()
-    obs = env_pre(preprocess_observation(gym_obs))
+    obs = env_pre(batch)
     assert torch.equal(obs["observation.phase"], torch.tensor([[1], [3]]))
-    assert obs["observation.state"].shape == (2, 14)
-    assert "observation.robot_state" not in obs
+    assert obs["observation.state"].shape == (2, 14) and obs["observation.image"].shape == (2, 3, 96, 96)
 
 
 @pytest.mark.libero
@@ -62,6 +75,12 @@ def test_lerobot_eval_rolls_a_checkpoint_out_on_a_testbed_task(tmp_path):
     ]  # fmt: skip
     result = subprocess.run(cmd, env=ENV, capture_output=True, text=True, timeout=600)
     assert result.returncode == 0, result.stderr[-3000:]
-    overall = json.loads((out / "eval_info.json").read_text())["overall"]
+    info = json.loads((out / "eval_info.json").read_text())
+    overall = info["overall"]
     assert overall["n_episodes"] == 2
     assert 0.0 <= overall["pc_success"] <= 100.0
+    # Rollout i is reset with seed --seed + i (the testbed's evaluation range), and the
+    # videos (LeRobot 0.7 renders them from the observation's sketch) are written.
+    episodes = info["per_task"][0]["metrics"]["per_episode"]
+    assert [e["seed"] for e in episodes] == [1073741824, 1073741825]
+    assert all(Path(p).is_file() for p in overall["video_paths"]) and len(overall["video_paths"]) == 2

@@ -19,7 +19,7 @@ from lerobot_phasecure.policies.phase_mlp.modeling_phase_mlp import PhaseMLPPoli
 from lerobot_phasecure.training import TrainingDataError, load_frames, train_policy
 
 VENV_BIN = Path(sys.executable).parent
-ENV = {**os.environ, "HF_HUB_OFFLINE": "1", "CUDA_VISIBLE_DEVICES": "", "OMP_NUM_THREADS": "1", "WANDB_MODE": "disabled"}
+ENV = {**os.environ, "HF_HUB_OFFLINE": "1", "CUDA_VISIBLE_DEVICES": "", "OMP_NUM_THREADS": "1"}
 
 
 @pytest.fixture(scope="module")
@@ -47,7 +47,7 @@ def test_lerobot_train_finds_and_trains_the_policy(dataset_root, tmp_path):
     cmd = [
         str(VENV_BIN / "lerobot-train"), "--policy.type=phase_mlp", "--dataset.repo_id=local/synthetic",
         f"--dataset.root={dataset_root}", "--policy.device=cpu", "--steps=20", "--batch_size=32",
-        "--wandb.enable=false", f"--output_dir={out}", "--policy.push_to_hub=false", "--num_workers=0",
+        "--trackio.enable=false", f"--output_dir={out}", "--policy.push_to_hub=false", "--num_workers=0",
         "--save_freq=20", "--log_freq=10",
     ]
     result = subprocess.run(cmd, env=ENV, capture_output=True, text=True, timeout=240)

@@ -1,5 +1,7 @@
 """Run an experiment: datasets, the per-phase sweep, the selection, every condition, the
-tables. Finished cells are skipped, so a killed run resumes where it stopped."""
+tables. Finished cells are skipped, so a killed run resumes where it stopped. A results
+folder holds the cells of one software stack (`cells.current_stack`): a run on another
+stack refuses to resume into it, and its tables are written from one stack's cells."""
 
 from __future__ import annotations
 
@@ -12,7 +14,8 @@ from pathlib import Path
 
 from tqdm.auto import tqdm
 
-from lerobot_phasecure.experiments.cells import (Cell, cell_key, cell_payload, curated_set, dataset_dir, run_cell,
+from lerobot_phasecure.experiments.cells import (Cell, StackMismatchError, cell_key, cell_payload, curated_set,
+                                                 current_stack, dataset_dir, describe_stack, payload_stack, run_cell,
                                                  training_key)
 from lerobot_phasecure.experiments.config import ExperimentConfig
 from lerobot_phasecure.io import atomic_write_text
@@ -55,6 +58,47 @@ def load_result(path: Path, key: str) -> dict | None:
     except json.JSONDecodeError:
         return None
     return result if result.get("key") == key else None
+
+
+def _stack_id(stack: dict | None) -> str:
+    return json.dumps(stack, sort_keys=True)
+
+
+def stacks_in(results: Path) -> dict[str, int]:
+    """{stack id: number of cells} of the cell files under `results/cells/` (a stack id is
+    the JSON of the stack; "null" for cells from before stack keys)."""
+    counts: dict[str, int] = {}
+    for path in sorted((results / "cells").glob("*/*.json")):
+        try:
+            payload = json.loads(path.read_text())["payload"]
+        except (json.JSONDecodeError, KeyError, TypeError):
+            continue
+        counts[_stack_id(payload_stack(payload))] = counts.get(_stack_id(payload_stack(payload)), 0) + 1
+    return counts
+
+
+def check_results_stack(results: Path) -> None:
+    """Refuse to run into a results folder that holds cells of another software stack:
+    they would not be reused (their keys hash their stack), and the folder's tables would
+    mix two stacks."""
+    here = current_stack()
+    other = {s: n for s, n in stacks_in(results).items() if s != _stack_id(here)}
+    if other:
+        found = "; ".join(f"{n} cells on [{describe_stack(json.loads(s))}]" for s, n in other.items())
+        raise StackMismatchError(
+            f"{results} holds {found}; this run is on [{describe_stack(here)}]. A cell is never reused on "
+            "another stack and a results folder holds one stack's cells: run into another --results_dir "
+            "(e.g. results/<experiment>_<stack>), or move those cells away to re-run them here."
+        )
+
+
+def _key_on_stack(cell: Cell, cfg: ExperimentConfig, selection: dict | None, stack: dict | None) -> str:
+    """The key `cell` has under the current configuration on `stack` (None: a cell from
+    before stack keys, whose payload has no stack)."""
+    payload = cell_payload(cell, cfg, selection, stack=stack or {})
+    if stack is None:
+        payload.pop("stack")
+    return cell_key(payload)
 
 
 class LocalExecutor:
@@ -207,7 +251,7 @@ def collect_results(cfg: ExperimentConfig, results_dir: str | Path = "results", 
     from lerobot_phasecure.experiments.tables import write_tables
 
     results = Path(results_dir) / cfg.name
-    done, selections = {}, {}
+    done, selections, stacks = {}, {}, {}
     for task in cfg.tasks:
         planned = sweep_cells(cfg, task) + condition_cells(cfg, task, dependent=False)
         path = results / "selection" / f"{task}.json"
@@ -217,11 +261,25 @@ def collect_results(cfg: ExperimentConfig, results_dir: str | Path = "results", 
                                 "sweep_success": saved.get("sweep_success", {})}
             planned += condition_cells(cfg, task, dependent=True)
         for cell in planned:
-            result = load_result(cell_path(results, cell), cell_key(cell_payload(cell, cfg, selections.get(task))))
-            if result is not None:
+            # A finished cell of this configuration on whichever stack it ran (one stack for
+            # the whole folder, checked below): the tables of a folder made on another stack
+            # can be rewritten, and say which stack they come from.
+            path = cell_path(results, cell)
+            if not path.is_file():
+                continue
+            try:
+                result = json.loads(path.read_text())
+                stack = payload_stack(result["payload"])
+            except (json.JSONDecodeError, KeyError, TypeError):
+                continue
+            if result.get("key") == _key_on_stack(cell, cfg, selections.get(task), stack):
                 done[cell] = result
+                stacks.setdefault(_stack_id(stack), []).append(cell)
     if not done:
         raise FileNotFoundError(f"No finished cells of {cfg.name} under {results}.")
+    if len(stacks) > 1:
+        found = "; ".join(f"{len(c)} cells on [{describe_stack(json.loads(s))}]" for s, c in stacks.items())
+        raise StackMismatchError(f"{results} mixes the cells of several stacks ({found}); its tables would mix them.")
     previous = results / "summary.json"
     wall = json.loads(previous.read_text())["timing"]["wall_seconds"] if previous.is_file() else 0.0
     wall = (wall if wall == wall else 0.0) + add_wall_seconds  # NaN (unknown) counts as 0
@@ -256,6 +314,7 @@ def run_experiment(cfg: ExperimentConfig, results_dir: str | Path = "results", *
     results = Path(results_dir) / cfg.name
     work = Path(work_dir) / cfg.name
     t0 = time.perf_counter()
+    check_results_stack(results)
     atomic_write_text(results / "config.json", json.dumps(cfg.to_dict(), indent=2) + "\n")
     full = cfg
     part = only_tasks is not None or only_conditions is not None

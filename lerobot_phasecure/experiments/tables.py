@@ -316,11 +316,19 @@ def write_tables(cfg: ExperimentConfig, results: Path, cells: dict, selections: 
         "policy_seconds": float(ran["policy_s"].sum()),
         "env_steps": int(ran["env_steps"].sum()),
     }
-    summary = {"experiment": cfg.name, "timing": timing, "versions": versions(),
+    from lerobot_phasecure.experiments.cells import describe_stack
+
+    # The stack the cells ran on (the runner keeps one stack per results folder; None: cells
+    # from before stack keys), beside the versions of the process that wrote the tables.
+    stacks = {json.dumps(r.get("payload", {}).get("stack"), sort_keys=True) for r in cells.values()}
+    cell_stack = json.loads(stacks.pop()) if len(stacks) == 1 else "mixed"
+    summary = {"experiment": cfg.name, "timing": timing, "versions": versions(), "cell_stack": cell_stack,
                "command": f"phasecure reproduce --config={cfg.name}"}
     atomic_write_text(results / "summary.json", json.dumps(summary, indent=2) + "\n")
     header = (f"# {cfg.name}\n\nReproduce: `{summary['command']}` (resumes; `--tables_only=true` rewrites these "
-              "tables from the cells finished so far). Versions: "
+              "tables from the cells finished so far). Cells ran on: "
+              + (describe_stack(cell_stack) if cell_stack != "mixed" else "several stacks")
+              + ". Tables written with: "
               + ", ".join(f"{k} {v}" for k, v in summary["versions"].items()) + ".\n\n"
               f"Wall time {wall_seconds / 60:.1f} min for {timing['cells']} cells ({timing['cells_run']} run, the rest the "
               f"same work as a run cell); summed over the cells run: training "
