@@ -28,9 +28,8 @@ import logging
 from dataclasses import dataclass
 from pathlib import Path
 
-# The LeRobot releases the filter is written against and tested on; pyproject.toml's
-# dependency (`lerobot[dataset]>=0.7.1,<0.8`) names the same range.
-# A PEP 440 specifier; a test checks that pyproject.toml's pins say the same.
+# The LeRobot releases this package is written against and tested on, as a PEP 440
+# specifier; pyproject.toml's pins name the same range (tests/test_filter.py checks).
 SUPPORTED_LEROBOT = ">=0.7.1,<0.8"
 FILTERS = ("none", "global", "uniform", "phase_gated")
 

@@ -208,3 +208,89 @@ def test_the_training_key_is_the_kept_set_and_settings_not_the_condition():
     assert training_key(uniform, [1, 2, 3]) != training_key(global_, [1, 2, 4])
     other_seed = cell_payload(Cell("libero_object_0", "uniform", 0), cfg, None)
     assert training_key(other_seed, [1, 2, 3]) != training_key(uniform, [1, 2, 3])
+
+
+def test_the_cell_key_hashes_the_stack():
+    """A cell's key (and its training key, which finds twins) hashes the software stack."""
+    from lerobot_phasecure.experiments.cells import (Cell, StackMismatchError, cell_key, cell_payload, check_stack,
+                                                     current_stack, describe_stack, training_key)
+
+    cfg = load_experiment("smoke")
+    cell = Cell("libero_object_0", "uniform", 42)
+    here = cell_payload(cell, cfg, None)
+    assert here["stack"] == current_stack()
+    assert {"lerobot", "torch", "mujoco", "numpy", "python", "machine"} <= set(here["stack"])
+    other = cell_payload(cell, cfg, None, stack={**current_stack(), "lerobot": "0.6.1", "torch": "2.11.0"})
+    assert cell_key(other) != cell_key(here)
+    assert training_key(other, [1, 2, 3]) != training_key(here, [1, 2, 3])
+    assert describe_stack(other["stack"]).startswith("lerobot 0.6.1, torch 2.11.0, mujoco ")
+    check_stack(here)
+    with pytest.raises(StackMismatchError, match="lerobot 0.6.1"):
+        check_stack(other)  # run_cell's first step: a worker never runs a cell keyed for another stack
+
+
+def test_every_cell_records_its_stack(smoke):
+    from lerobot_phasecure.experiments.cells import current_stack
+
+    cfg, base, summary, _ = smoke
+    for path in cells_dir(base, cfg).glob("*.json"):
+        result = json.loads(path.read_text())
+        assert result["payload"]["stack"] == current_stack(), path.name
+        if "same_work_as" not in result:
+            assert result["stack"] == current_stack(), path.name
+    assert json.loads((base / "results" / cfg.name / "summary.json").read_text())["cell_stack"] == current_stack()
+
+
+def _restack(results: Path, stack: dict | None) -> None:
+    """Rewrite every cell under `results` as a valid cell of `stack` (None: from before stack keys)."""
+    from lerobot_phasecure.experiments.cells import cell_key
+
+    for path in (results / "cells").glob("*/*.json"):
+        result = json.loads(path.read_text())
+        payload = {k: v for k, v in result["payload"].items() if k != "stack"}
+        if stack is not None:
+            payload["stack"] = stack
+        result.update(payload=payload, key=cell_key(payload))
+        if stack is not None:
+            result["stack"] = stack
+        path.write_text(json.dumps(result))
+
+
+def test_a_run_on_another_stack_reuses_no_cell(smoke, tmp_path):
+    """Cells made on another stack (here: the committed results' LeRobot 0.6.1 stack) are never
+    reused by a run: it refuses to resume into their folder, and runs elsewhere from scratch;
+    their tables can still be rewritten, labelled with their stack, from one stack only."""
+    import shutil
+
+    from lerobot_phasecure.experiments.cells import StackMismatchError, cell_key, cell_payload, current_stack
+    from lerobot_phasecure.experiments.runner import cell_path, collect_results, condition_cells, load_result
+
+    cfg, base, _, _ = smoke
+    copy = tmp_path / "results"
+    shutil.copytree(base / "results" / cfg.name, copy / cfg.name)
+    old = {**current_stack(), "lerobot": "0.6.1", "torch": "2.11.0", "numpy": "2.2.6"}
+    _restack(copy / cfg.name, old)
+    files = {p: p.read_bytes() for p in (copy / cfg.name / "cells").glob("*/*.json")}
+
+    cell = condition_cells(cfg, cfg.tasks[0], dependent=False)[0]
+    assert load_result(cell_path(copy / cfg.name, cell), cell_key(cell_payload(cell, cfg, None))) is None
+    with pytest.raises(StackMismatchError, match=r"cells on \[lerobot 0\.6\.1, torch 2\.11\.0.*this run is on \[lerobot "):
+        run_experiment(cfg, copy, workers=1, work_dir=base / "work", progress=False)
+    assert {p: p.read_bytes() for p in files} == files  # nothing was touched
+
+    summary = collect_results(cfg, copy)
+    assert summary["timing"]["cells"] >= 9 and summary["cell_stack"] == old  # (an earlier test removed one)
+    assert "Cells ran on: lerobot 0.6.1, torch 2.11.0" in (copy / cfg.name / "README.md").read_text()
+
+    # Cells from before stack keys (the committed results) are a stack of their own.
+    _restack(copy / cfg.name, None)
+    assert collect_results(cfg, copy)["cell_stack"] is None
+    with pytest.raises(StackMismatchError, match="not recorded"):
+        run_experiment(cfg, copy, workers=1, work_dir=base / "work", progress=False)
+    mixed = next(iter(files))
+    result = json.loads(mixed.read_text())
+    result["payload"]["stack"] = old
+    result["key"] = cell_key(result["payload"])
+    mixed.write_text(json.dumps(result))
+    with pytest.raises(StackMismatchError, match="mixes the cells of several stacks"):
+        collect_results(cfg, copy)
