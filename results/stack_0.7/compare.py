@@ -33,7 +33,11 @@ def compare(rerun: Path, committed: Path) -> list[dict]:
         row = {"task": new["task"], "condition": new["condition"], "seed": new["seed"], "label": path.stem}
         for field in FIELDS:
             row[f"{field}_committed"], row[f"{field}_rerun"] = old.get(field), new.get(field)
-        row["identical"] = all(old.get(f) == new.get(f) for f in FIELDS)
+        # Simulator steps over all rollouts: equal counts mean every closed-loop rollout ended
+        # at the same step (success or horizon).
+        row["env_steps_committed"] = old.get("timing", {}).get("env_steps")
+        row["env_steps_rerun"] = new.get("timing", {}).get("env_steps")
+        row["identical"] = all(old.get(f) == new.get(f) for f in FIELDS) and row["env_steps_committed"] == row["env_steps_rerun"]
         row["same_kept_set"] = old["kept_episodes"] == new["kept_episodes"]
         row["success_diff_pp"] = round(100 * (new["success_rate"] - old["success_rate"]), 1)
         row["stack_committed"] = old["payload"].get("stack")
@@ -64,11 +68,11 @@ def markdown(rows: list[dict], command: str, machine: str, versions_committed: d
         f"Machine: {machine}",
         "",
         f"**{identical} of {len(rows)} cells identical** in every recorded field "
-        f"({', '.join(FIELDS)}); success rate equal in {same_success} of {len(rows)}; "
+        f"({', '.join(FIELDS)}, and the simulator steps summed over the rollouts); success rate equal in {same_success} of {len(rows)}; "
         f"kept episodes equal in {same_kept} of {len(rows)}.",
         "",
-        "| task | condition | seed | success committed | success re-run | diff (pp) | kept set equal | defective kept c / r | AUROC c / r | minutes c / r |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| task | condition | seed | success committed | success re-run | diff (pp) | kept set equal | defective kept c / r | AUROC c / r | sim steps c / r | minutes c / r |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         auroc = "-" if r["auroc_committed"] is None else f"{r['auroc_committed']:.3f} / {r['auroc_rerun']:.3f}"
@@ -78,8 +82,10 @@ def markdown(rows: list[dict], command: str, machine: str, versions_committed: d
             f"| `{r['task']}` | {r['condition']} | {r['seed']} | {r['successes_committed']}/{r['rollouts_committed']} "
             f"| {r['successes_rerun']}/{r['rollouts_rerun']} | {r['success_diff_pp']:+.1f} | "
             f"{'yes' if r['same_kept_set'] else 'no'} | {r['defective_kept_committed']} / {r['defective_kept_rerun']} "
-            f"| {auroc} | {minutes} |"
+            f"| {auroc} | {r['env_steps_committed']} / {r['env_steps_rerun']} | {minutes} |"
         )
+    lines += ["", "c: committed (results/paper/cells, 0.6.1 stack); r: re-run (0.7.1 stack). Minutes are each "
+              "cell's own wall time on a shared machine, not a speed comparison."]
     return "\n".join(lines) + "\n"
 
 
