@@ -18,17 +18,20 @@ from pathlib import Path
 FIELDS = ("success_rate", "successes", "rollouts", "num_kept", "defective_kept", "auroc", "kept_episodes")
 
 
-def without_stack(payload: dict) -> dict:
-    return {k: v for k, v in payload.items() if k != "stack"}
+def without_stack(payload: dict, ignore_root: bool = False) -> dict:
+    out = {k: v for k, v in payload.items() if k != "stack"}
+    if ignore_root:  # `phasecure demo` writes its dataset under outputs/demo/, reproduce under outputs/
+        out["dataset"] = {**out["dataset"], "root": None}
+    return out
 
 
-def compare(rerun: Path, committed: Path) -> list[dict]:
+def compare(rerun: Path, committed: Path, ignore_root: bool = False) -> list[dict]:
     rows = []
     for path in sorted((rerun / "cells").glob("*/*.json")):
         new = json.loads(path.read_text())
         old_path = committed / "cells" / path.parent.name / path.name
         old = json.loads(old_path.read_text())
-        if without_stack(new["payload"]) != without_stack(old["payload"]):
+        if without_stack(new["payload"], ignore_root) != without_stack(old["payload"], ignore_root):
             raise SystemExit(f"{path} and {old_path} differ in more than the stack: not comparable.")
         row = {"task": new["task"], "condition": new["condition"], "seed": new["seed"], "label": path.stem}
         for field in FIELDS:
@@ -49,7 +52,7 @@ def compare(rerun: Path, committed: Path) -> list[dict]:
     return rows
 
 
-def markdown(rows: list[dict], command: str, machine: str, versions_committed: dict) -> str:
+def markdown(rows: list[dict], command: str, machine: str, versions_committed: dict, committed: Path) -> str:
     order = {"oracle": 0, "global": 1, "uniform": 2, "contaminated": 3}
     rows = sorted(rows, key=lambda r: (r["task"], order.get(r["condition"], 9), r["seed"]))
     identical = sum(r["identical"] for r in rows)
@@ -60,7 +63,7 @@ def markdown(rows: list[dict], command: str, machine: str, versions_committed: d
         "# The committed 0.6.1-stack cells re-run on the LeRobot 0.7.1 stack",
         "",
         f"Re-run stack: {', '.join(f'{k} {v}' for k, v in new_stack.items())}.",
-        "Committed stack (results/paper/summary.json, the cells record none): "
+        f"Committed stack ({committed}/summary.json; the cells record none): "
         + ", ".join(f"{k} {v}" for k, v in versions_committed.items() if k != "platform") + ".",
         "",
         f"Command: `{command}`",
@@ -84,7 +87,7 @@ def markdown(rows: list[dict], command: str, machine: str, versions_committed: d
             f"{'yes' if r['same_kept_set'] else 'no'} | {r['defective_kept_committed']} / {r['defective_kept_rerun']} "
             f"| {auroc} | {r['env_steps_committed']} / {r['env_steps_rerun']} | {minutes} |"
         )
-    lines += ["", "c: committed (results/paper/cells, 0.6.1 stack); r: re-run (0.7.1 stack). Minutes are each "
+    lines += ["", f"c: committed ({committed}/cells); r: re-run on the stack above. Minutes are each "
               "cell's own wall time on a shared machine, not a speed comparison."]
     return "\n".join(lines) + "\n"
 
@@ -96,17 +99,21 @@ def main() -> None:
     parser.add_argument("--out", type=Path, required=True)
     parser.add_argument("--command", required=True, help="the command that ran the re-run cells")
     parser.add_argument("--machine", required=True)
+    parser.add_argument("--name", default="comparison", help="output file stem")
+    parser.add_argument("--ignore_dataset_root", action="store_true",
+                        help="compare payloads whose dataset folder differs only in where it was written")
     args = parser.parse_args()
-    rows = compare(args.rerun, args.committed)
+    rows = compare(args.rerun, args.committed, args.ignore_dataset_root)
     versions = json.loads((args.committed / "summary.json").read_text())["versions"]
     args.out.mkdir(parents=True, exist_ok=True)
     record = {"command": args.command, "compare_command": "python results/stack_0.7/compare.py "
-              f"--rerun {args.rerun} --committed {args.committed} --out {args.out}",
+              f"--rerun {args.rerun} --committed {args.committed} --out {args.out} --name {args.name}"
+              + (" --ignore_dataset_root" if args.ignore_dataset_root else ""),
               "machine": args.machine, "committed_versions": versions, "cells": rows,
               "identical": sum(r["identical"] for r in rows), "of": len(rows)}
-    (args.out / "comparison.json").write_text(json.dumps(record, indent=1) + "\n")
-    (args.out / "comparison.md").write_text(markdown(rows, args.command, args.machine, versions))
-    print((args.out / "comparison.md").read_text())
+    (args.out / f"{args.name}.json").write_text(json.dumps(record, indent=1) + "\n")
+    (args.out / f"{args.name}.md").write_text(markdown(rows, args.command, args.machine, versions, args.committed))
+    print((args.out / f"{args.name}.md").read_text())
 
 
 if __name__ == "__main__":
