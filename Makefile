@@ -11,7 +11,7 @@ PYTHON312 ?= $(shell for c in python3.12 $$(pyenv root 2>/dev/null)/versions/3.1
 	/usr/local/bin/python3.12 /usr/bin/python3.12 /opt/homebrew/bin/python3.12; do \
 	p=$$(command -v $$c 2>/dev/null) && "$$p" -c 'import sys; assert sys.version_info[:2]==(3,12)' 2>/dev/null && { echo $$p; break; }; done)
 
-.PHONY: setup demo test bench clean
+.PHONY: setup demo test test-fast lint bench clean
 
 $(STAMP): pyproject.toml
 	@if [ -z "$(PYTHON312)" ]; then echo "error: Python 3.12 not found (LeRobot 0.7 needs it). Install it (e.g. 'pyenv install 3.12' or 'uv python install 3.12') or pass PYTHON312=/path/to/python3.12." >&2; exit 1; fi
@@ -25,8 +25,15 @@ setup: $(STAMP)
 demo: setup
 	$(VENV)/bin/phasecure demo
 
-test: setup
+lint: setup
+	$(VENV)/bin/ruff check .
+
+test: lint
 	$(PY) -m pytest
+
+# For development: the tests that need no simulator and no lerobot-train subprocess.
+test-fast: lint
+	$(PY) -m pytest -m "not libero and not slow"
 
 bench: setup
 	for b in benchmarks/bench_*.py; do $(PY) $$b || exit 1; done

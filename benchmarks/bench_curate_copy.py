@@ -34,7 +34,7 @@ KEEP = 0.75
 def build(root: Path, episodes: int) -> None:
     if (root / "meta" / "info.json").is_file():
         return
-    from lerobot_phasecure.synthetic import make_episodes, write_dataset
+    from lerobot_phasecure.engine.synthetic import make_episodes, write_dataset
 
     t0 = time.perf_counter()
     write_dataset(make_episodes(episodes, num_defective=int(0.8 * episodes), seed=0), root)
@@ -74,7 +74,7 @@ def worker(kind: str, root: Path, out: Path) -> dict:
 
     import numpy as np
 
-    from lerobot_phasecure.scripts import quiet_lerobot
+    from lerobot_phasecure.cli import quiet_lerobot
 
     quiet_lerobot()
     logging.disable(logging.INFO)
@@ -82,15 +82,15 @@ def worker(kind: str, root: Path, out: Path) -> dict:
     total = info["total_episodes"]
     kept = kept_of(total)
     if kind == "import_writer":
-        from lerobot_phasecure.dataset_writer import lerobot_stats_functions, write_episode_subset  # noqa: F401
+        from lerobot_phasecure.engine.dataset_writer import lerobot_stats_functions, write_episode_subset
 
         lerobot_stats_functions()
         return {"seconds": 0.0}
     if kind == "import_lerobot":
-        from lerobot.datasets.dataset_tools import delete_episodes  # noqa: F401
+        from lerobot.datasets.dataset_tools import delete_episodes
         return {"seconds": 0.0}
     if kind in ("fast", "fast_phase"):
-        from lerobot_phasecure.dataset_writer import write_episode_subset
+        from lerobot_phasecure.engine.dataset_writer import write_episode_subset
 
         extra = None
         if kind == "fast_phase":

@@ -17,10 +17,10 @@ import tracemalloc
 
 import numpy as np
 
-from lerobot_phasecure.curation import curate, score_segments
-from lerobot_phasecure.episodes import EpisodeBatch
-from lerobot_phasecure.metrics import METRIC_NAMES, get_metric, make_segments, sparc
-from lerobot_phasecure.phases import NUM_PHASES, Phase
+from lerobot_phasecure.engine.curation import curate, score_segments
+from lerobot_phasecure.engine.episodes import EpisodeBatch
+from lerobot_phasecure.engine.metrics import METRIC_NAMES, get_metric, make_segments, sparc
+from lerobot_phasecure.engine.phases import NUM_PHASES, Phase
 
 STEPS, STATE_DIM, ACTION_DIM = 324, 9, 7
 STREAMING = [m for m in METRIC_NAMES if not get_metric(m).fitted]

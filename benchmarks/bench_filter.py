@@ -28,7 +28,7 @@ def main() -> None:
     parser.add_argument("--root", default=None)
     args = parser.parse_args()
     root = Path(args.root or f"outputs/bench/filter_{args.episodes}")
-    from lerobot_phasecure.synthetic import make_episodes, write_dataset
+    from lerobot_phasecure.engine.synthetic import make_episodes, write_dataset
 
     if not (root / "meta" / "info.json").is_file():
         t0 = time.perf_counter()
@@ -37,8 +37,8 @@ def main() -> None:
 
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-    from lerobot_phasecure import filter as dataset_filter
-    from lerobot_phasecure.scripts import quiet_lerobot
+    from lerobot_phasecure.cli import quiet_lerobot
+    from lerobot_phasecure.integration import filter as dataset_filter
 
     quiet_lerobot()
 

@@ -27,7 +27,7 @@ class MLPPolicy:
     """Untrained 2x256 tanh MLP on observation.state + phase one-hot: realistic act() cost."""
 
     def __init__(self):
-        import torch  # noqa: PLC0415
+        import torch
 
         torch.set_num_threads(1)
         torch.manual_seed(0)
@@ -47,11 +47,11 @@ class MLPPolicy:
 
 
 def bench_overhead(task_name: str, rollouts: int) -> None:
-    from lerobot_phasecure.testbed.config import load_task  # noqa: PLC0415
-    from lerobot_phasecure.testbed.env import LiberoPickPlaceEnv  # noqa: PLC0415
-    from lerobot_phasecure.testbed.expert import ScriptedExpert  # noqa: PLC0415
-    from lerobot_phasecure.testbed.rollout import run_episode  # noqa: PLC0415
-    from lerobot_phasecure.testbed.seeds import eval_seed  # noqa: PLC0415
+    from lerobot_phasecure.testbed.config import load_task
+    from lerobot_phasecure.testbed.env import LiberoPickPlaceEnv
+    from lerobot_phasecure.testbed.expert import ScriptedExpert
+    from lerobot_phasecure.testbed.rollout import run_episode
+    from lerobot_phasecure.testbed.seeds import eval_seed
 
     task = load_task(task_name)
     env = LiberoPickPlaceEnv(task)
@@ -87,11 +87,11 @@ def bench_overhead(task_name: str, rollouts: int) -> None:
 
 def bench_workers(task_name: str, rollouts: int) -> None:
     """Rollout throughput of 1 and 2 warm workers, and the one-off cost of starting them."""
-    import multiprocessing as mp  # noqa: PLC0415
+    import multiprocessing as mp
 
-    from lerobot_phasecure.testbed import evaluate as ev  # noqa: PLC0415
-    from lerobot_phasecure.testbed.config import load_task  # noqa: PLC0415
-    from lerobot_phasecure.testbed.seeds import eval_seed  # noqa: PLC0415
+    from lerobot_phasecure.testbed import evaluate as ev
+    from lerobot_phasecure.testbed.config import load_task
+    from lerobot_phasecure.testbed.seeds import eval_seed
 
     task = load_task(task_name)
     jobs = [(i, eval_seed(7, i), None) for i in range(rollouts)]
@@ -112,7 +112,7 @@ def bench_workers(task_name: str, rollouts: int) -> None:
 
 
 def bench_generate(task_name: str, episodes: int, defective: int) -> None:
-    from lerobot_phasecure.testbed.generate import GenerateConfig, generate  # noqa: PLC0415
+    from lerobot_phasecure.testbed.generate import GenerateConfig, generate
 
     out = tempfile.mkdtemp(prefix="phasecure_bench_gen_")
     try:

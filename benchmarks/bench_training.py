@@ -30,16 +30,16 @@ from pathlib import Path
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 os.environ.setdefault("CUDA_VISIBLE_DEVICES", "")
 
-import numpy as np  # noqa: E402
-import torch  # noqa: E402
+import numpy as np
+import torch
 
-from lerobot_phasecure.policies.checkpoint_policy import CheckpointPolicy  # noqa: E402
-from lerobot_phasecure.training import SUMMARY_FILENAME, load_frames, train_policy  # noqa: E402
+from lerobot_phasecure.policies.phase_mlp.training import SUMMARY_FILENAME, load_frames, train_policy
+from lerobot_phasecure.testbed.checkpoint_policy import CheckpointPolicy
 
 
 def synthetic_dataset(root: Path, num_episodes: int, seed: int) -> Path:
     """`num_episodes` clean synthetic pick-and-place episodes of ~300 frames each."""
-    from lerobot_phasecure.synthetic import make_episodes, write_dataset
+    from lerobot_phasecure.engine.synthetic import make_episodes, write_dataset
 
     episodes = make_episodes(
         num_episodes, seed=seed, descend_frames=40, lift_frames=40, pregrasp_frames=(100, 120), transport_frames=(100, 120)

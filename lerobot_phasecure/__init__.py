@@ -12,15 +12,15 @@ __version__ = "0.1.0"
 
 # Imported lazily so that LeRobot's start-up import of the plugin stays cheap.
 _EXPORTS = {
-    "curate": "lerobot_phasecure.curation",
-    "CurationResult": "lerobot_phasecure.curation",
-    "load_episodes": "lerobot_phasecure.episodes",
-    "EpisodeBatch": "lerobot_phasecure.episodes",
-    "DatasetError": "lerobot_phasecure.episodes",
-    "Selection": "lerobot_phasecure.strategies",
-    "CurationConfigError": "lerobot_phasecure.strategies",
-    "Phase": "lerobot_phasecure.phases",
-    "write_curated_dataset": "lerobot_phasecure.export",
+    "curate": "lerobot_phasecure.engine.curation",
+    "CurationResult": "lerobot_phasecure.engine.curation",
+    "load_episodes": "lerobot_phasecure.engine.episodes",
+    "EpisodeBatch": "lerobot_phasecure.engine.episodes",
+    "DatasetError": "lerobot_phasecure.engine.episodes",
+    "Selection": "lerobot_phasecure.engine.strategies",
+    "CurationConfigError": "lerobot_phasecure.engine.strategies",
+    "Phase": "lerobot_phasecure.engine.phases",
+    "write_curated_dataset": "lerobot_phasecure.engine.export",
 }
 __all__ = ["__version__", *_EXPORTS]
 

@@ -6,6 +6,6 @@ environment and the ``--dataset.filter`` curation options. The library lives in
 ``lerobot_phasecure``.
 """
 
-from lerobot_phasecure.plugin import register
+from lerobot_phasecure.integration.plugin import register
 
 register()

@@ -14,7 +14,7 @@ os.environ.setdefault("HF_HUB_OFFLINE", "1")
 os.environ.setdefault("WANDB_MODE", "disabled")
 os.environ.setdefault("CUDA_VISIBLE_DEVICES", "")
 
-from lerobot_phasecure.synthetic import make_bimanual, make_dexterous, make_episodes, write_dataset  # noqa: E402
+from lerobot_phasecure.engine.synthetic import make_bimanual, make_dexterous, make_episodes, write_dataset
 
 CONTAMINATED = {"num_episodes": 24, "num_defective": 18, "seed": 3}
 
@@ -99,6 +99,42 @@ def dexterous_dataset(tmp_path_factory):
     write_dataset(episodes, root, repo_id="someone/dexterous", with_phase_labels=False, state_key="state",
                   action_key="actions")
     return root, episodes
+
+
+def logging_off() -> list[str]:
+    """The flag that turns experiment tracking off (Trackio in LeRobot 0.7, W&B before)."""
+    import dataclasses
+
+    from lerobot.configs.train import TrainPipelineConfig
+
+    names = {f.name for f in dataclasses.fields(TrainPipelineConfig)}
+    return ["--trackio.enable=false"] if "trackio" in names else ["--wandb.enable=false"]
+
+
+def lerobot_train(*args, env: dict | None = None):
+    """A real `lerobot-train` subprocess of two steps on the CPU; fails the test on error."""
+    import subprocess
+    import sys
+
+    cmd = [str(Path(sys.executable).parent / "lerobot-train"), "--policy.device=cpu", "--policy.push_to_hub=false",
+           "--steps=2", "--batch_size=4", "--num_workers=0", "--save_freq=2", *logging_off(), *args]
+    full_env = {**os.environ, "HF_HUB_OFFLINE": "1", "WANDB_MODE": "disabled", "CUDA_VISIBLE_DEVICES": "", **(env or {})}
+    proc = subprocess.run(cmd, capture_output=True, text=True, env=full_env, timeout=600)
+    if proc.returncode != 0:
+        raise AssertionError(f"lerobot-train failed:\n{proc.stdout[-3000:]}\n{proc.stderr[-6000:]}")
+    return proc
+
+
+def phasecure(*args, check: bool = True, env: dict | None = None):
+    """The `phasecure` command in a real subprocess."""
+    import subprocess
+    import sys
+
+    proc = subprocess.run([sys.executable, "-m", "lerobot_phasecure.cli", *args], capture_output=True, text=True,
+                          timeout=300, env={**os.environ, **(env or {})})
+    if check and proc.returncode != 0:
+        raise AssertionError(f"phasecure {' '.join(args)} failed:\n{proc.stdout}\n{proc.stderr}")
+    return proc
 
 
 def tree_digest(root: Path) -> str:

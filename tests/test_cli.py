@@ -7,7 +7,6 @@ import sys
 import numpy as np
 import pandas as pd
 import pytest
-
 from conftest import clean_indices
 
 KEEP_CLEAN = ["--curation.strategy=uniform", "--curation.metric=gripper_timing", "--curation.keep_fraction=0.25"]
@@ -100,8 +99,8 @@ def test_push_to_hub_uploads_with_a_provenance_card(contaminated_dataset, tmp_pa
     # Only the hub is mocked: the dataset is really written and really read back.
     import huggingface_hub
 
-    from lerobot_phasecure.configs import CurateConfig, CurationSettings, DatasetSource
-    from lerobot_phasecure.scripts import curate as curate_script
+    from lerobot_phasecure.cli import curate as curate_script
+    from lerobot_phasecure.cli.configs import CurateConfig, CurationSettings, DatasetSource
 
     calls = {}
     monkeypatch.setattr(huggingface_hub.HfApi, "create_repo", lambda self, **kw: calls.setdefault("create_repo", kw))

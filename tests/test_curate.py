@@ -4,12 +4,11 @@ import json
 
 import numpy as np
 import pytest
+from conftest import clean_indices
 
 from lerobot_phasecure import CurationConfigError, Selection, curate, load_episodes
-from lerobot_phasecure.episodes import EpisodeBatch
-from lerobot_phasecure.strategies import rank_normalise
-
-from conftest import clean_indices
+from lerobot_phasecure.engine.episodes import EpisodeBatch
+from lerobot_phasecure.engine.strategies import rank_normalise
 
 SELECTION = {"PREGRASP": "isolation_forest", "DESCEND": "knn_distance", "LIFT": "gripper_timing", "TRANSPORT": "smoothness"}
 
@@ -144,7 +143,7 @@ def test_a_metric_that_scores_every_episode_alike_is_named(batch, caplog):
     # Gripper timing before the grasp: the gripper never moves, every episode ties.
     pregrasp = curate(batch, "global", metric="gripper_timing", phase="PREGRASP").scores
     assert pregrasp["score.PREGRASP.gripper_timing"].nunique() == 1
-    with caplog.at_level("WARNING", logger="lerobot_phasecure.curation"):
+    with caplog.at_level("WARNING", logger="lerobot_phasecure.engine.curation"):
         result = curate(batch, "phase_gated", phase_metrics={**SELECTION, "PREGRASP": "gripper_timing"})
     assert result.settings["no_signal"] == ["PREGRASP.gripper_timing"]
     assert "PREGRASP.gripper_timing: every episode has the same score" in caplog.text

@@ -20,11 +20,11 @@ import pytest
 
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
-from lerobot_phasecure.curation import CurationResult  # noqa: E402
-from lerobot_phasecure.dataset_writer import VideoDatasetError, write_episode_subset  # noqa: E402
-from lerobot_phasecure.export import PHASE_KEY, write_curated_dataset  # noqa: E402
-from lerobot_phasecure.io import STAGING_OWNER_FILE, atomic_directory, clean_stale_staging  # noqa: E402
-from lerobot_phasecure.synthetic import make_episodes, write_dataset  # noqa: E402
+from lerobot_phasecure.engine.curation import CurationResult
+from lerobot_phasecure.engine.dataset_writer import VideoDatasetError, write_episode_subset
+from lerobot_phasecure.engine.export import PHASE_KEY, write_curated_dataset
+from lerobot_phasecure.engine.io import STAGING_OWNER_FILE, atomic_directory, clean_stale_staging
+from lerobot_phasecure.engine.synthetic import make_episodes, write_dataset
 
 PHASE_FEATURE = {"dtype": "int64", "shape": [1], "names": ["phase"]}
 
@@ -419,7 +419,7 @@ def _dead_pid() -> int:
 
 
 def test_stale_staging_of_a_dead_run_is_removed_and_a_live_one_kept(tmp_path):
-    from lerobot_phasecure.io import _owner_record
+    from lerobot_phasecure.engine.io import _owner_record
 
     host = socket.gethostname()
     dead = _staging(tmp_path, "dead", {"pid": _dead_pid(), "hostname": host})
@@ -456,9 +456,9 @@ def test_a_killed_curate_leaves_a_staging_folder_the_next_run_removes(without_ph
     code = f"""
 import os, signal
 from pathlib import Path
-import lerobot_phasecure.dataset_writer as w
-from lerobot_phasecure.export import write_curated_dataset
-from lerobot_phasecure.curation import CurationResult
+import lerobot_phasecure.engine.dataset_writer as w
+from lerobot_phasecure.engine.export import write_curated_dataset
+from lerobot_phasecure.engine.curation import CurationResult
 import pandas as pd
 real = w.write_episode_subset
 def killed(*a, **k):
@@ -487,7 +487,7 @@ def test_stats_functions_from_lerobots_source_equal_the_module(tmp_path):
     imported module gives; and a fresh process that writes a copy never imports torch."""
     from lerobot.datasets import compute_stats
 
-    from lerobot_phasecure.dataset_writer import _load_stats_from_source
+    from lerobot_phasecure.engine.dataset_writer import _load_stats_from_source
 
     loaded = _load_stats_from_source(Path(compute_stats.__file__))
     rng = np.random.default_rng(3)
@@ -510,7 +510,7 @@ def test_a_copy_does_not_import_torch(without_phases, tmp_path):
 import sys
 import numpy as np
 import pyarrow.parquet as pq
-from lerobot_phasecure.dataset_writer import lerobot_stats_functions, write_episode_subset
+from lerobot_phasecure.engine.dataset_writer import lerobot_stats_functions, write_episode_subset
 lengths = pq.read_table({str(without_phases / "meta" / "episodes")!r}).column("length").to_numpy()
 phases = {{e: np.arange(lengths[e]) * 4 // lengths[e] for e in (0, 3, 4)}}
 write_episode_subset({str(without_phases)!r}, [0, 3, 4], {str(tmp_path / "out")!r},

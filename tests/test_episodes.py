@@ -9,8 +9,8 @@ import pyarrow.parquet as pq
 import pytest
 
 from lerobot_phasecure import curate
-from lerobot_phasecure.episodes import DatasetError, load_episodes
-from lerobot_phasecure.phases import Phase
+from lerobot_phasecure.engine.episodes import DatasetError, load_episodes
+from lerobot_phasecure.engine.phases import Phase
 
 
 def test_reads_every_episode_truncated_to_the_shortest(contaminated_dataset):

@@ -212,8 +212,16 @@ def test_the_training_key_is_the_kept_set_and_settings_not_the_condition():
 
 def test_the_cell_key_hashes_the_stack():
     """A cell's key (and its training key, which finds twins) hashes the software stack."""
-    from lerobot_phasecure.experiments.cells import (Cell, StackMismatchError, cell_key, cell_payload, check_stack,
-                                                     current_stack, describe_stack, training_key)
+    from lerobot_phasecure.experiments.cells import (
+        Cell,
+        StackMismatchError,
+        cell_key,
+        cell_payload,
+        check_stack,
+        current_stack,
+        describe_stack,
+        training_key,
+    )
 
     cfg = load_experiment("smoke")
     cell = Cell("libero_object_0", "uniform", 42)

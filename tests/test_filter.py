@@ -9,12 +9,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import clean_indices
 from safetensors.numpy import load_file
 
 from lerobot_phasecure import Selection, curate
-from lerobot_phasecure.filter import FilterError, kept_episode_stats
-
-from conftest import clean_indices
+from lerobot_phasecure.integration.filter import FilterError, kept_episode_stats
 
 LEROBOT_TRAIN = str(Path(sys.executable).parent / "lerobot-train")
 SELECTION = {"PREGRASP": "isolation_forest", "DESCEND": "knn_distance", "LIFT": "gripper_timing",
@@ -46,6 +45,7 @@ def assert_stats_over(stats: dict, dataset: Path, episodes: list[int]):
     np.testing.assert_allclose(stats["action.std"], expected["action"]["std"], rtol=1e-5)
 
 
+@pytest.mark.slow  # a lerobot-train subprocess
 def test_uniform_filter_trains_on_the_clean_episodes_with_their_statistics(contaminated_dataset, tmp_path):
     out = tmp_path / "uniform"
     train(contaminated_dataset, out, "--dataset.filter=uniform", "--dataset.filter_metric=gripper_timing",
@@ -59,6 +59,7 @@ def test_uniform_filter_trains_on_the_clean_episodes_with_their_statistics(conta
     assert not np.allclose(stats["observation.state.mean"], everything["observation.state"]["mean"], rtol=1e-5)
 
 
+@pytest.mark.slow  # a lerobot-train subprocess
 def test_no_filter_is_stock_lerobot(contaminated_dataset, tmp_path):
     out = tmp_path / "none"
     train(contaminated_dataset, out)
@@ -68,6 +69,7 @@ def test_no_filter_is_stock_lerobot(contaminated_dataset, tmp_path):
     np.testing.assert_allclose(stats["observation.state.mean"], saved["observation.state"]["mean"], rtol=1e-5)
 
 
+@pytest.mark.slow  # a lerobot-train subprocess
 def test_phase_gated_reads_the_sweep_selection_and_ranks_only_given_episodes(contaminated_dataset, tmp_path):
     selection = tmp_path / "selection.json"
     Selection(phase_metrics=SELECTION, phase_success={p: 0.9 for p in SELECTION}, uniform_metric="gripper_timing",
@@ -87,6 +89,7 @@ def test_phase_gated_reads_the_sweep_selection_and_ranks_only_given_episodes(con
     assert_stats_over(stats, contaminated_dataset, expected.kept_episodes)
 
 
+@pytest.mark.slow  # a lerobot-train subprocess
 def test_global_filter_and_resume_keeps_the_saved_episodes(contaminated_dataset, tmp_path):
     out = tmp_path / "global"
     train(contaminated_dataset, out, "--dataset.filter=global", "--dataset.filter_metric=smoothness")
@@ -103,6 +106,7 @@ def test_global_filter_and_resume_keeps_the_saved_episodes(contaminated_dataset,
     assert config["episodes"] == [1, 4, 9]
 
 
+@pytest.mark.slow  # a lerobot-train subprocess
 def test_bad_filter_options_stop_before_training(contaminated_dataset, tmp_path):
     out = tmp_path / "bad"
     proc = train(contaminated_dataset, out, "--dataset.filter=best", check=False)
@@ -120,7 +124,7 @@ def test_bad_filter_options_stop_before_training(contaminated_dataset, tmp_path)
     ],
 )
 def test_filter_errors_name_the_problem(contaminated_dataset, options, message):
-    from lerobot_phasecure import filter as dataset_filter
+    from lerobot_phasecure.integration import filter as dataset_filter
 
     dataset_filter.install()
     with pytest.raises(FilterError, match=message):
@@ -130,7 +134,7 @@ def test_filter_errors_name_the_problem(contaminated_dataset, options, message):
 def test_gripper_channel_and_truncate_reach_curate(so101_dataset):
     """Real-robot layout (no phase labels, joint-space state, episodes of different lengths):
     the filter passes --dataset.filter_gripper_channel and --dataset.filter_truncate on."""
-    from lerobot_phasecure import filter as dataset_filter
+    from lerobot_phasecure.integration import filter as dataset_filter
 
     dataset_filter.install()
     options = {"filter": "uniform", "filter_metric": "gripper_timing", "filter_phase_key": None,
@@ -143,7 +147,7 @@ def test_gripper_channel_and_truncate_reach_curate(so101_dataset):
     by_index = dataset_filter.FilteredDatasetConfig(repo_id="someone/so101_pick", root=str(so101_dataset),
                                                     **{**options, "filter_gripper_channel": "5"})
     assert by_index.episodes == cfg.episodes  # gripper.pos is state channel 5
-    with pytest.raises(FilterError, match="gripper_channel='wrist' is not a state channel"):
+    with pytest.raises(FilterError, match="gripper_channel='wrist' is neither a state nor an action channel"):
         dataset_filter.FilteredDatasetConfig(repo_id="someone/so101_pick", root=str(so101_dataset),
                                              **{**options, "filter_gripper_channel": "wrist"})
     with pytest.raises(FilterError, match="truncate"):
@@ -152,7 +156,7 @@ def test_gripper_channel_and_truncate_reach_curate(so101_dataset):
 
 
 def test_exclude_episodes_are_not_ranked(contaminated_dataset):
-    from lerobot_phasecure import filter as dataset_filter
+    from lerobot_phasecure.integration import filter as dataset_filter
 
     dataset_filter.install()
     clean = clean_indices(contaminated_dataset)
@@ -170,7 +174,7 @@ def test_exclude_episodes_are_not_ranked(contaminated_dataset):
 def test_supported_lerobot_range_matches_the_package_pins():
     import tomllib
 
-    from lerobot_phasecure.filter import SUPPORTED_LEROBOT, unsupported_lerobot_message
+    from lerobot_phasecure.integration.filter import SUPPORTED_LEROBOT, unsupported_lerobot_message
 
     project = tomllib.loads((Path(__file__).resolve().parents[1] / "pyproject.toml").read_text())["project"]
     pins = [d for d in project["dependencies"] + project["optional-dependencies"]["training"]
@@ -189,8 +193,8 @@ def test_lerobot_0_6_stops_with_the_reason(monkeypatch):
     """LeRobot 0.6 (or any version outside the range) is not supported: the filter refuses
     to install, and a lerobot-train command line that asks for this plugin stops with the
     reason instead of LeRobot's bare 'unrecognized arguments'."""
-    from lerobot_phasecure import filter as dataset_filter
-    from lerobot_phasecure import plugin
+    from lerobot_phasecure.integration import filter as dataset_filter
+    from lerobot_phasecure.integration import plugin
 
     monkeypatch.setattr(dataset_filter, "_lerobot_version", lambda: "0.6.1")
     monkeypatch.setattr(dataset_filter, "_installed", False)

@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from lerobot_phasecure.episodes import EpisodeBatch
-from lerobot_phasecure.metrics import METRIC_NAMES, get_metric, make_segments
-from lerobot_phasecure.phases import Phase, bounds_from_labels
-from lerobot_phasecure.synthetic import make_episodes
+from lerobot_phasecure.engine.episodes import EpisodeBatch
+from lerobot_phasecure.engine.metrics import METRIC_NAMES, get_metric, make_segments
+from lerobot_phasecure.engine.phases import Phase, bounds_from_labels
+from lerobot_phasecure.engine.synthetic import make_episodes
 
 
 def batch_from(episodes, horizon=None) -> EpisodeBatch:
@@ -92,7 +92,7 @@ def test_every_metric_scores_a_batch_deterministically_with_nan_for_empty_segmen
 
 
 def test_chunked_scoring_equals_one_batch(batch):
-    from lerobot_phasecure.curation import score_segments
+    from lerobot_phasecure.engine.curation import score_segments
 
     requests = [(p, m) for p in (None, Phase.LIFT) for m in METRIC_NAMES]
     whole = score_segments(batch, requests, chunk_size=10_000)

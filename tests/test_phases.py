@@ -3,13 +3,13 @@
 import numpy as np
 import pytest
 
-from lerobot_phasecure.phases import (
+from lerobot_phasecure.engine.phases import (
     Phase,
     PhaseSegmentationError,
-    segment_gripper,
     bounds_from_labels,
     labels_from_bounds,
     parse_phase,
+    segment_gripper,
 )
 
 

@@ -7,11 +7,10 @@ import json
 import numpy as np
 import pytest
 import torch
-
 from lerobot.configs import FeatureType, PolicyFeature, PreTrainedConfig
 from lerobot.policies import get_policy_class, make_pre_post_processors
 
-from lerobot_phasecure.phases import NUM_PHASES
+from lerobot_phasecure.engine.phases import NUM_PHASES
 from lerobot_phasecure.policies.phase_mlp.configuration_phase_mlp import PhaseMLPConfig
 from lerobot_phasecure.policies.phase_mlp.modeling_phase_mlp import PhaseMLPPolicy
 from lerobot_phasecure.policies.phase_mlp.processor_phase_mlp import make_phase_mlp_pre_post_processors

@@ -5,11 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-
 from test_policy_data import make_synthetic_dataset
 
-from lerobot_phasecure.policies.checkpoint_policy import CheckpointPolicy
-from lerobot_phasecure.training import load_frames, train_policy
+from lerobot_phasecure.policies.phase_mlp.training import load_frames, train_policy
+from lerobot_phasecure.testbed.checkpoint_policy import CheckpointPolicy
 
 
 @pytest.fixture(scope="module")

@@ -10,7 +10,8 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-from lerobot_phasecure.phases import NUM_PHASES, Phase
+
+from lerobot_phasecure.engine.phases import NUM_PHASES, Phase
 
 STATE_NAMES = ["ee_x", "ee_y", "ee_z", "gripper", "rel_x", "rel_y", "rel_z"]
 ACTION_NAMES = ["delta_x", "delta_y", "delta_z", "gripper"]

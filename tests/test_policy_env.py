@@ -11,20 +11,19 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-
 from test_policy_data import FEATURES, make_synthetic_dataset
 
-from lerobot_phasecure.training import train_policy
+from lerobot_phasecure.policies.phase_mlp.training import train_policy
 
 VENV_BIN = Path(sys.executable).parent
 ENV = {**os.environ, "HF_HUB_OFFLINE": "1", "CUDA_VISIBLE_DEVICES": "", "OMP_NUM_THREADS": "1"}
 
 
 def test_env_type_is_registered_by_plugin_discovery():
-    import lerobot_policy_phasecure  # noqa: F401 - what LeRobot's plugin discovery imports
     from lerobot.envs.configs import EnvConfig
 
-    from lerobot_phasecure.lerobot_env import PhasecureLiberoEnvConfig
+    import lerobot_policy_phasecure  # noqa: F401 - what LeRobot's plugin discovery imports
+    from lerobot_phasecure.testbed.lerobot_env import PhasecureLiberoEnvConfig
 
     assert EnvConfig.get_choice_class("phasecure_libero") is PhasecureLiberoEnvConfig
     cfg = PhasecureLiberoEnvConfig(task="libero_object_0")
@@ -44,7 +43,7 @@ def test_env_preprocessor_turns_the_phase_back_into_an_index():
     from lerobot.envs.utils import prepare_canonical_observation
     from lerobot.sim.integrations.gym import canonical_observation
 
-    from lerobot_phasecure.lerobot_env import PhasecureLiberoEnvConfig
+    from lerobot_phasecure.testbed.lerobot_env import PhasecureLiberoEnvConfig
 
     # Two sub-environments' gym observations, as TestbedGymEnv emits them, through LeRobot 0.7's
     # simulation layer (canonical keys, float32 non-image observations, then a batch of tensors).

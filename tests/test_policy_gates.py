@@ -53,8 +53,8 @@ def _dataset(datasets_dir: Path, task: str) -> Path:
 
 
 def _success(root: Path, task: str, episodes, out: Path):
+    from lerobot_phasecure.policies.phase_mlp.training import train_policy
     from lerobot_phasecure.testbed.evaluate import checkpoint_factory, evaluate
-    from lerobot_phasecure.training import train_policy
 
     ckpt = train_policy(root, episodes, seed=SEED, output_dir=out, epochs=300, batch_size=256)
     return evaluate(task, checkpoint_factory(str(ckpt)), ROLLOUTS, seed=0, num_workers=2)

@@ -12,11 +12,10 @@ import numpy as np
 import pytest
 import torch
 from safetensors.torch import load_file
-
 from test_policy_data import FEATURES, make_synthetic_dataset
 
 from lerobot_phasecure.policies.phase_mlp.modeling_phase_mlp import PhaseMLPPolicy
-from lerobot_phasecure.training import TrainingDataError, load_frames, train_policy
+from lerobot_phasecure.policies.phase_mlp.training import TrainingDataError, load_frames, train_policy
 
 VENV_BIN = Path(sys.executable).parent
 ENV = {**os.environ, "HF_HUB_OFFLINE": "1", "CUDA_VISIBLE_DEVICES": "", "OMP_NUM_THREADS": "1"}

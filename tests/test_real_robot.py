@@ -3,26 +3,15 @@ starts open, a bimanual arm with two grippers and a dexterous-hand robot with no
 and odd feature names. Each is a real LeRobotDataset folder written by the fixtures."""
 
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pandas as pd
 import pytest
+from conftest import REST_CLOSED, phasecure
 
 from lerobot_phasecure import curate
-from lerobot_phasecure.episodes import DatasetError, load_episodes
-from lerobot_phasecure.phases import Phase
-
-from conftest import REST_CLOSED
-
-
-def phasecure(*args, check=True):
-    proc = subprocess.run([sys.executable, "-m", "lerobot_phasecure.cli", *args], capture_output=True, text=True,
-                          timeout=300)
-    if check and proc.returncode != 0:
-        raise AssertionError(f"phasecure {' '.join(args)} failed:\n{proc.stdout}\n{proc.stderr}")
-    return proc
+from lerobot_phasecure.engine.episodes import DatasetError, load_episodes
+from lerobot_phasecure.engine.phases import Phase
 
 
 def openings(episodes, e: int, level: float) -> tuple[int, int]:
@@ -169,7 +158,7 @@ def test_select_chooses_metrics_from_four_good_and_four_bad(contaminated_dataset
 
 
 def test_select_takes_labels_from_a_success_flag_and_flips_a_metric_that_points_down(tmp_path):
-    from lerobot_phasecure.synthetic import make_episodes, write_dataset
+    from lerobot_phasecure.engine.synthetic import make_episodes, write_dataset
 
     episodes = make_episodes(16, num_defective=8, seed=21, joint_space=True, gripper_profile="rest_closed",
                              transport_frames=(30, 50))
@@ -203,7 +192,7 @@ def test_rest_closed_gripper_timing_sees_the_early_release(so101_rest_closed):
 
 
 def test_the_online_tracker_follows_the_offline_phases_causally(so101_rest_closed):
-    from lerobot_phasecure.phases import GripperPhaseTracker, labels_from_bounds
+    from lerobot_phasecure.engine.phases import GripperPhaseTracker, labels_from_bounds
 
     root, _ = so101_rest_closed
     batch = load_episodes(root)

@@ -2,39 +2,20 @@
 phase-conditioned policy on an SO-101 copy whose phases `phasecure curate` wrote, and a
 stock LeRobot policy (ACT) through `--dataset.filter`."""
 
-import dataclasses
 import json
 import os
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import lerobot_train
 
-from lerobot_phasecure.synthetic import make_episodes, write_dataset
+from lerobot_phasecure.engine.synthetic import make_episodes, write_dataset
 
 pytestmark = pytest.mark.slow
 
-BIN = Path(sys.executable).parent
 ENV = {**os.environ, "HF_HUB_OFFLINE": "1", "WANDB_MODE": "disabled", "CUDA_VISIBLE_DEVICES": ""}
-
-
-def logging_off() -> list[str]:
-    """The flag that turns experiment tracking off (W&B in LeRobot 0.6, Trackio in 0.7)."""
-    from lerobot.configs.train import TrainPipelineConfig
-
-    names = {f.name for f in dataclasses.fields(TrainPipelineConfig)}
-    return ["--trackio.enable=false"] if "trackio" in names else ["--wandb.enable=false"]
-
-
-def lerobot_train(*args) -> subprocess.CompletedProcess:
-    cmd = [str(BIN / "lerobot-train"), "--policy.device=cpu", "--policy.push_to_hub=false", "--steps=2",
-           "--batch_size=4", "--num_workers=0", "--save_freq=2", *logging_off(), *args]
-    proc = subprocess.run(cmd, capture_output=True, text=True, env=ENV, timeout=600)
-    if proc.returncode != 0:
-        raise AssertionError(f"lerobot-train failed:\n{proc.stdout[-3000:]}\n{proc.stderr[-6000:]}")
-    return proc
 
 
 def test_phase_mlp_trains_on_a_curated_so101_copy_with_its_phases_written(so101_rest_closed, tmp_path):
@@ -54,7 +35,7 @@ def test_phase_mlp_trains_on_a_curated_so101_copy_with_its_phases_written(so101_
     dataset = LeRobotDataset("someone/so101_curated", root=curated)
     frames = dataset.hf_dataset.with_format("numpy")[:]
     # The phases written are the ones found: LIFT starts at each kept episode's grasp.
-    from lerobot_phasecure.episodes import load_episodes
+    from lerobot_phasecure.engine.episodes import load_episodes
 
     batch = load_episodes(root)
     row = {int(e): i for i, e in enumerate(batch.episode_index)}

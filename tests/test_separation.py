@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from lerobot_phasecure import curate, load_episodes
-from lerobot_phasecure.separation import choose_metrics, separation
-
+from lerobot_phasecure.engine.metric_choice import choose_metrics
+from lerobot_phasecure.engine.separation import separation
 
 
 def test_separation_of_hand_made_distributions():
@@ -32,13 +32,13 @@ def test_weighted_aggregate_weights_each_phase_by_its_separation(contaminated_da
     w = np.array([weights[p] for p in selection])
     np.testing.assert_allclose(weighted.scores["aggregate"], ranks @ (w / w.sum()))
     # With every weight zero (no phase separates) it is the plain mean.
-    from lerobot_phasecure.strategies import aggregate_ranks
+    from lerobot_phasecure.engine.strategies import aggregate_ranks
 
     np.testing.assert_allclose(aggregate_ranks(ranks, "weighted", np.zeros(4)), ranks.mean(axis=1))
 
 
 def test_choose_metrics_picks_a_metric_that_sees_the_defect_in_lift(contaminated_dataset):
-    from lerobot_phasecure.diagnostics import detection_auroc, load_ground_truth
+    from lerobot_phasecure.engine.diagnostics import detection_auroc, load_ground_truth
 
     choice = choose_metrics(contaminated_dataset)
     assert set(choice["phase_metrics"]) == {"PREGRASP", "DESCEND", "LIFT", "TRANSPORT"}

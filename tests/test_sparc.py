@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from lerobot_phasecure.metrics import sparc, sparc_batch
+from lerobot_phasecure.engine.metrics import sparc, sparc_batch
 
 
 def test_impulse_has_flat_spectrum_and_sparc_minus_one():

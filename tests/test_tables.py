@@ -6,8 +6,14 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from lerobot_phasecure.experiments.tables import (bootstrap_ci, candidates_frame, held_out_paired_frame, paired_frame,
-                                                  swept_global, timing_frame)
+from lerobot_phasecure.experiments.tables import (
+    bootstrap_ci,
+    candidates_frame,
+    held_out_paired_frame,
+    paired_frame,
+    swept_global,
+    timing_frame,
+)
 
 
 def runs(rows):

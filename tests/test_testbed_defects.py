@@ -7,8 +7,8 @@ import multiprocessing as mp
 import numpy as np
 import pytest
 
-from lerobot_phasecure.metrics.smoothness import sparc
-from lerobot_phasecure.phases import Phase
+from lerobot_phasecure.engine.metrics.smoothness import sparc
+from lerobot_phasecure.engine.phases import Phase
 from lerobot_phasecure.testbed.config import load_task
 from lerobot_phasecure.testbed.defects import make_defect
 from lerobot_phasecure.testbed.generate import check_demo, simulate_demo

@@ -8,7 +8,7 @@ and LIFT have their fixed lengths, and the online tracker reproduces the recorde
 
 import multiprocessing as mp
 
-from lerobot_phasecure.phases import Phase
+from lerobot_phasecure.engine.phases import Phase
 from lerobot_phasecure.testbed.config import load_task
 from lerobot_phasecure.testbed.generate import check_demo
 

@@ -2,7 +2,6 @@
 and the curation engine reading the result."""
 
 import json
-import os
 
 import numpy as np
 import pyarrow.parquet as pq

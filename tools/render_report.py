@@ -11,7 +11,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from lerobot_phasecure.synthetic import make_episodes, write_dataset
+from lerobot_phasecure.engine.synthetic import make_episodes, write_dataset
 
 
 def main() -> int:

@@ -27,8 +27,7 @@ from lerobot_phasecure.experiments.config import ExperimentConfig
 DATASET_VERSION = 1
 RESULT_VERSION = 2  # 2: gripper "closed" means away from open (holding a wide object)
 PACKAGE = Path(__file__).resolve().parents[1]
-CELL_CODE = ("testbed", "policies", "training.py", "metrics", "curation.py", "strategies.py", "episodes.py",
-             "phases.py", "separation.py", "experiments/cells.py")
+CELL_CODE = ("testbed", "policies", "engine", "experiments/cells.py")
 
 
 # The packages whose release can change a cell's result: the simulator (MuJoCo, robosuite,
@@ -194,15 +193,15 @@ def curate_cell(root, spec: dict, keep: int, truth) -> tuple[list[int], float | 
     oracle and contaminated sets, which are not rankings). `root`: a dataset root or a
     loaded EpisodeBatch (whose scores curate keeps). `spec` is `curation_spec`'s
     output; a sweep-free spec is resolved in place to the metrics it chose."""
-    from lerobot_phasecure.curation import curate
-    from lerobot_phasecure.diagnostics import detection_auroc
+    from lerobot_phasecure.engine.curation import curate
+    from lerobot_phasecure.engine.diagnostics import detection_auroc
 
     if spec.get("episodes") == "clean":
         return sorted(int(e) for e in truth.index[~truth["defective"].astype(bool)]), None
     if spec.get("episodes") == "all":
         return sorted(int(e) for e in truth.index), None
     if "sweep_free" in spec:  # choose the metrics from the scores alone, then curate
-        from lerobot_phasecure.separation import choose_metrics
+        from lerobot_phasecure.engine.metric_choice import choose_metrics
 
         choice = choose_metrics(root, spec.pop("sweep_free"))
         if spec["strategy"] == "global":
@@ -220,7 +219,7 @@ def curated_set(payload: dict, dataset=None) -> dict:
     dataset already loaded as an EpisodeBatch (its scores are reused), else read."""
     import numpy as np
 
-    from lerobot_phasecure.diagnostics import load_ground_truth
+    from lerobot_phasecure.engine.diagnostics import load_ground_truth
 
     root = Path(payload["dataset"]["root"])
     truth = load_ground_truth(root)
@@ -245,8 +244,8 @@ def run_cell(payload: dict, work_dir: str) -> dict:
 
     Returns the result record (JSON-serialisable). Runs in a worker process.
     """
+    from lerobot_phasecure.policies.phase_mlp.training import train_policy
     from lerobot_phasecure.testbed.evaluate import checkpoint_factory, evaluate
-    from lerobot_phasecure.training import train_policy
 
     check_stack(payload)
     t0 = time.perf_counter()

@@ -7,8 +7,8 @@ import json
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from lerobot_phasecure.metrics import METRIC_NAMES
-from lerobot_phasecure.phases import PHASE_NAMES
+from lerobot_phasecure.engine.metrics import METRIC_NAMES, metric_names
+from lerobot_phasecure.engine.phases import PHASE_NAMES
 
 CONDITIONS = (
     "oracle",  # trained on the clean episodes only (the ceiling)
@@ -23,6 +23,8 @@ CONDITIONS = (
     "sweep_free",  # phase_gated with the label-free choice of metric per phase (no sweep)
     "sweep_free_global",  # global with the label-free choice of whole-trajectory metric
 )
+# Conditions that use the sweep's per-phase selection: they run once the sweep has finished.
+SELECTION_DEPENDENT = ("phase_gated", "phase_gated_threshold", "worst_phase", "weighted")
 EXPERIMENTS_DIR = Path(__file__).resolve().parents[2] / "configs" / "experiments"
 
 
@@ -108,8 +110,8 @@ def validate(raw: dict, where: str) -> ExperimentConfig:
     if cfg.rollouts < 1 or cfg.epochs < 1:
         _fail(where, "rollouts and epochs must be at least 1.")
     for metric in [*cfg.candidates, cfg.global_metric.metric, cfg.uniform_metric.metric]:
-        if metric not in METRIC_NAMES:
-            _fail(where, f"unknown metric {metric!r}; metrics are {', '.join(METRIC_NAMES)}.")
+        if metric not in metric_names():
+            _fail(where, f"unknown metric {metric!r}; metrics are {', '.join(metric_names())}.")
     if not cfg.candidates:
         _fail(where, "candidates is empty; the sweep needs at least one metric.")
     for condition in cfg.conditions:

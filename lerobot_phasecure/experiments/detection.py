@@ -17,8 +17,7 @@ from pathlib import Path
 import pandas as pd
 
 from lerobot_phasecure.experiments.cells import Cell, curate_cell, curation_spec, dataset_dir
-from lerobot_phasecure.experiments.config import ExperimentConfig
-from lerobot_phasecure.experiments.runner import SELECTION_DEPENDENT
+from lerobot_phasecure.experiments.config import SELECTION_DEPENDENT, ExperimentConfig
 
 log = logging.getLogger(__name__)
 # Conditions whose curation is a ranking, in table order; the selection-dependent ones
@@ -34,8 +33,8 @@ def _selection(results: Path, task: str) -> dict | None:
 
 def detection_frame(cfg: ExperimentConfig, results: Path) -> pd.DataFrame:
     """One row per (task, strategy): AUROC, defective kept, and the metrics it used."""
-    from lerobot_phasecure.diagnostics import load_ground_truth
-    from lerobot_phasecure.episodes import load_episodes
+    from lerobot_phasecure.engine.diagnostics import load_ground_truth
+    from lerobot_phasecure.engine.episodes import load_episodes
 
     rows = []
     for task in cfg.tasks:
@@ -68,7 +67,7 @@ def detection_frame(cfg: ExperimentConfig, results: Path) -> pd.DataFrame:
 
 def _best_per_phase(batch, cfg: ExperimentConfig, truth) -> dict[str, str]:
     """Per phase, the candidate whose single-phase ranking has the highest AUROC."""
-    from lerobot_phasecure.phases import PHASE_NAMES
+    from lerobot_phasecure.engine.phases import PHASE_NAMES
 
     best = {}
     for phase in PHASE_NAMES:
@@ -117,7 +116,7 @@ def choice_frame(detection: pd.DataFrame) -> pd.DataFrame:
     """Per task and phase: the metric the sweep chose, the sweep-free choice, the label-best
     metric, and whether the first two agree (the sweep column empty until the task's sweep
     has finished)."""
-    from lerobot_phasecure.phases import PHASE_NAMES
+    from lerobot_phasecure.engine.phases import PHASE_NAMES
 
     def chosen(task, strategy):
         rows = detection[(detection["task"] == task) & (detection["strategy"] == strategy) & (detection["aggregate"] == "mean")]

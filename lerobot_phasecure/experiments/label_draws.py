@@ -22,13 +22,12 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from lerobot_phasecure.curation import curate
-from lerobot_phasecure.diagnostics import detection_auroc, load_ground_truth
-from lerobot_phasecure.episodes import load_episodes
-from lerobot_phasecure.io import atomic_write_frame, atomic_write_text
-from lerobot_phasecure.label_selection import select_from_labels
-from lerobot_phasecure.separation import choose_metrics
-from lerobot_phasecure.strategies import Selection
+from lerobot_phasecure.engine.curation import curate
+from lerobot_phasecure.engine.diagnostics import detection_auroc, load_ground_truth
+from lerobot_phasecure.engine.episodes import load_episodes
+from lerobot_phasecure.engine.io import atomic_write_frame, atomic_write_text
+from lerobot_phasecure.engine.metric_choice import choose_metrics, select_from_labels
+from lerobot_phasecure.engine.strategies import Selection
 
 
 def run_task(root: Path, sweep: Selection | None, draws: int, good: int, bad: int, seed: int) -> list[dict]:

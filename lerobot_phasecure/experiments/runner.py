@@ -14,15 +14,24 @@ from pathlib import Path
 
 from tqdm.auto import tqdm
 
-from lerobot_phasecure.experiments.cells import (Cell, StackMismatchError, cell_key, cell_payload, curated_set,
-                                                 current_stack, dataset_dir, describe_stack, payload_stack, run_cell,
-                                                 training_key)
-from lerobot_phasecure.experiments.config import ExperimentConfig
-from lerobot_phasecure.io import atomic_write_text
-from lerobot_phasecure.phases import PHASE_NAMES
-from lerobot_phasecure.strategies import Selection
+from lerobot_phasecure.engine.io import atomic_write_text
+from lerobot_phasecure.engine.phases import PHASE_NAMES
+from lerobot_phasecure.engine.strategies import Selection
+from lerobot_phasecure.experiments.cells import (
+    Cell,
+    StackMismatchError,
+    cell_key,
+    cell_payload,
+    curated_set,
+    current_stack,
+    dataset_dir,
+    describe_stack,
+    payload_stack,
+    run_cell,
+    training_key,
+)
+from lerobot_phasecure.experiments.config import SELECTION_DEPENDENT, ExperimentConfig
 
-SELECTION_DEPENDENT = ("phase_gated", "phase_gated_threshold", "worst_phase", "weighted")
 log = logging.getLogger(__name__)
 
 
@@ -183,7 +192,7 @@ def run_cells(cells: list[Cell], cfg: ExperimentConfig, results: Path, work_dir:
     e.g. `global:<m>` and `global` with metric m, or a thresholded phase-gating that fell
     back to uniform everywhere) is not trained again: that cell's result is written for
     it, marked `same_work_as`."""
-    from lerobot_phasecure.episodes import load_episodes
+    from lerobot_phasecure.engine.episodes import load_episodes
 
     out: dict[Cell, dict] = {}
     jobs, waiting, followers, queued, batches = [], {}, {}, {}, {}

@@ -125,7 +125,7 @@ def validate_task(raw: dict, where: str = "task config") -> TaskConfig:
     Raises:
         TaskConfigError: with a message naming the offending field.
     """
-    from lerobot_phasecure.testbed.libero_setup import bddl_object_names, bddl_path  # noqa: PLC0415
+    from lerobot_phasecure.testbed.libero_setup import bddl_object_names, bddl_path
 
     values = _check_values(raw, where)
     try:

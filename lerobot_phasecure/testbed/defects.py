@@ -12,7 +12,7 @@ from typing import ClassVar
 
 import numpy as np
 
-from lerobot_phasecure.phases import Phase
+from lerobot_phasecure.engine.phases import PHASE_KEY, Phase
 from lerobot_phasecure.testbed.config import TaskConfig
 from lerobot_phasecure.testbed.env import GRIPPER_CLOSE, GRIPPER_OPEN, STATE_INDEX
 
@@ -46,7 +46,7 @@ def make_defect(name: str, task: TaskConfig, **params) -> Defect:
 
 
 def _phase_and_step(obs: dict[str, np.ndarray], task: TaskConfig) -> tuple[Phase, int]:
-    phase = Phase(int(np.asarray(obs["observation.phase"]).reshape(-1)[0]))
+    phase = Phase(int(np.asarray(obs[PHASE_KEY]).reshape(-1)[0]))
     progress = float(obs["observation.state"][STATE_INDEX["phase_progress"]])
     length = {Phase.DESCEND: task.descend_steps, Phase.LIFT: task.lift_steps}.get(phase, 0)
     return phase, int(round(progress * length))

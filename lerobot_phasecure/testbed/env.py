@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from lerobot_phasecure.engine.phases import PHASE_KEY
 from lerobot_phasecure.testbed.config import TaskConfig
 from lerobot_phasecure.testbed.libero_setup import import_libero
 
@@ -67,7 +68,7 @@ def policy_observation(raw: RawObservation, phase: int, phase_progress: float) -
     state[7:10] = raw.eef_pos - raw.object_init_pos
     state[10:13] = raw.eef_pos - raw.target_pos
     state[13] = phase_progress
-    return {"observation.state": state, "observation.phase": np.array([phase], dtype=np.int64)}
+    return {"observation.state": state, PHASE_KEY: np.array([phase], dtype=np.int64)}
 
 
 def _quat2mat(q: np.ndarray) -> np.ndarray:
@@ -103,7 +104,7 @@ class LiberoPickPlaceEnv:
 
     def __init__(self, task: TaskConfig):
         import_libero()
-        from libero.libero.envs.env_wrapper import ControlEnv  # noqa: PLC0415
+        from libero.libero.envs.env_wrapper import ControlEnv
 
         self.task = task
         self.language = task.language

@@ -15,13 +15,12 @@ zero-argument callable (a class, or `functools.partial(CheckpointPolicy, path)`)
 
 import functools
 import math
-import os
 import multiprocessing as mp
+import os
 import time
 from dataclasses import dataclass, field
 
 import draccus
-import numpy as np
 
 from lerobot_phasecure.testbed.config import TaskConfig, load_task
 from lerobot_phasecure.testbed.seeds import eval_seed
@@ -31,7 +30,7 @@ def wilson_interval(successes: int, n: int, confidence: float = 0.95) -> tuple[f
     """Wilson score interval of a binomial proportion; (0, 1) when n == 0."""
     if n == 0:
         return 0.0, 1.0
-    from scipy.stats import norm  # noqa: PLC0415
+    from scipy.stats import norm
 
     z = float(norm.ppf(0.5 + confidence / 2))
     p = successes / n
@@ -87,14 +86,14 @@ _WORKER: dict = {}
 
 
 def _init_worker(task: TaskConfig, policy_factory) -> None:
-    from lerobot_phasecure.testbed.env import LiberoPickPlaceEnv  # noqa: PLC0415
+    from lerobot_phasecure.testbed.env import LiberoPickPlaceEnv
 
     _WORKER["env"] = LiberoPickPlaceEnv(task)
     _WORKER["policy"] = policy_factory()
 
 
 def _rollout(args) -> tuple[int, bool, int, float, float]:
-    from lerobot_phasecure.testbed.rollout import run_episode  # noqa: PLC0415
+    from lerobot_phasecure.testbed.rollout import run_episode
 
     index, seed, horizon = args
     env = _WORKER["env"]
@@ -127,7 +126,7 @@ def evaluate(
         confidence: level of the Wilson interval.
         progress: show a progress bar.
     """
-    from tqdm.auto import tqdm  # noqa: PLC0415
+    from tqdm.auto import tqdm
 
     task = load_task(task) if isinstance(task, str) else task
     if num_rollouts < 1:
@@ -172,15 +171,15 @@ def evaluate(
 # -- policies the command line can build ------------------------------------------------------
 def expert_factory(task: TaskConfig):
     """A picklable factory of the task's scripted expert (the evaluator's self-check)."""
-    from lerobot_phasecure.testbed.expert import ScriptedExpert  # noqa: PLC0415
+    from lerobot_phasecure.testbed.expert import ScriptedExpert
 
     return functools.partial(ScriptedExpert, task)
 
 
 def _load_checkpoint(path: str, device: str):
-    import torch  # noqa: PLC0415
+    import torch
 
-    from lerobot_phasecure.policies.checkpoint_policy import CheckpointPolicy  # noqa: PLC0415
+    from lerobot_phasecure.testbed.checkpoint_policy import CheckpointPolicy
 
     # One frame at a time is far too little work for intra-op threads: with two threads
     # on a busy 2-core machine a step took 2.7-7.8 ms against 0.22 ms with one, and the
@@ -224,7 +223,7 @@ class EvalConfig:
 
 def run(cfg: EvalConfig) -> EvalResult:
     """Evaluate the policy `cfg` names; print and return the result. Checks run first."""
-    import json  # noqa: PLC0415
+    import json
 
     task = load_task(cfg.task)
     if cfg.policy == "expert":
@@ -243,7 +242,7 @@ def run(cfg: EvalConfig) -> EvalResult:
     )  # fmt: skip
     print(result.summary())
     if cfg.output_json:
-        from dataclasses import asdict  # noqa: PLC0415
+        from dataclasses import asdict
 
         with open(cfg.output_json, "w") as fh:
             json.dump({**asdict(result), "rate": result.rate, "checkpoint": cfg.checkpoint}, fh, indent=1)

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from lerobot_phasecure.phases import Phase
+from lerobot_phasecure.engine.phases import PHASE_KEY, Phase
 from lerobot_phasecure.testbed.config import TaskConfig
 from lerobot_phasecure.testbed.env import GRIPPER_CLOSE, GRIPPER_OPEN, STATE_INDEX
 
@@ -60,7 +60,7 @@ class ScriptedExpert:
         """The expert's 4-D action (xyz delta, gripper) for one observation frame."""
         task = self.task
         state = np.asarray(obs["observation.state"], dtype=np.float64)
-        phase = Phase(int(np.asarray(obs["observation.phase"]).reshape(-1)[0]))
+        phase = Phase(int(np.asarray(obs[PHASE_KEY]).reshape(-1)[0]))
         progress = state[_I["phase_progress"]]
         rel_obj, rel_tgt = state[_REL_OBJ], state[_REL_TGT]
         gripper = GRIPPER_OPEN

@@ -22,6 +22,7 @@ from pathlib import Path
 import draccus
 import numpy as np
 
+from lerobot_phasecure.engine.phases import PHASE_KEY
 from lerobot_phasecure.testbed.config import TaskConfig, load_task, task_to_dict
 from lerobot_phasecure.testbed.defects import DEFECTS, DefectivePolicy, make_defect
 from lerobot_phasecure.testbed.env import ACTION_NAMES, STATE_NAMES
@@ -76,7 +77,7 @@ def dataset_features() -> dict:
     """The LeRobotDataset feature spec of a generated dataset."""
     return {
         "observation.state": {"dtype": "float32", "shape": (len(STATE_NAMES),), "names": list(STATE_NAMES)},
-        "observation.phase": {"dtype": "int64", "shape": (1,), "names": ["phase"]},
+        PHASE_KEY: {"dtype": "int64", "shape": (1,), "names": ["phase"]},
         "action": {"dtype": "float32", "shape": (len(ACTION_NAMES),), "names": list(ACTION_NAMES)},
     }
 
@@ -96,7 +97,7 @@ _WORKER_ENVS: dict = {}
 
 
 def _env_for(task: TaskConfig):
-    from lerobot_phasecure.testbed.env import LiberoPickPlaceEnv  # noqa: PLC0415
+    from lerobot_phasecure.testbed.env import LiberoPickPlaceEnv
 
     if task.name not in _WORKER_ENVS:
         _WORKER_ENVS[task.name] = LiberoPickPlaceEnv(task)
@@ -115,8 +116,8 @@ def simulate_demo(
     Raises:
         RuntimeError: when no attempt gives an acceptable episode.
     """
-    from lerobot_phasecure.testbed.expert import ScriptedExpert  # noqa: PLC0415
-    from lerobot_phasecure.testbed.rollout import run_episode  # noqa: PLC0415
+    from lerobot_phasecure.testbed.expert import ScriptedExpert
+    from lerobot_phasecure.testbed.rollout import run_episode
 
     env = _env_for(task)
     rejected = []
@@ -158,10 +159,10 @@ def check_demo(task: TaskConfig | str, episode_index: int, defective: bool, defe
     above its start, m), the defect's ground truth, and the recorded `phase` and `action`
     arrays. `defect_params` override the defect's parameters (see `make_defect`).
     """
-    from lerobot_phasecure.phases import NUM_PHASES  # noqa: PLC0415
-    from lerobot_phasecure.testbed.expert import ScriptedExpert  # noqa: PLC0415
-    from lerobot_phasecure.testbed.rollout import run_episode  # noqa: PLC0415
-    from lerobot_phasecure.testbed.tracker import PhaseTracker  # noqa: PLC0415
+    from lerobot_phasecure.engine.phases import NUM_PHASES
+    from lerobot_phasecure.testbed.expert import ScriptedExpert
+    from lerobot_phasecure.testbed.rollout import run_episode
+    from lerobot_phasecure.testbed.tracker import PhaseTracker
 
     task = load_task(task) if isinstance(task, str) else task
     policy = ScriptedExpert(task)
@@ -231,7 +232,7 @@ def _prepare_work(work: Path, signature: dict) -> None:
 
 def simulate_all(task: TaskConfig, cfg: GenerateConfig, work: Path) -> None:
     """Simulate every missing episode of `task` into `work`, in `cfg.num_workers` processes."""
-    from tqdm.auto import tqdm  # noqa: PLC0415
+    from tqdm.auto import tqdm
 
     flags = episode_plan(cfg.num_episodes, cfg.num_defective, cfg.seed)
     jobs = [
@@ -260,9 +261,9 @@ def assemble_dataset(task: TaskConfig, cfg: GenerateConfig, work: Path, root: Pa
     so `root` never holds a half-written dataset.
     """
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
-    import datasets  # noqa: PLC0415
-    from lerobot.datasets.lerobot_dataset import LeRobotDataset  # noqa: PLC0415
-    from tqdm.auto import tqdm  # noqa: PLC0415
+    import datasets
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+    from tqdm.auto import tqdm
 
     datasets.disable_progress_bars()  # one bar per episode written is noise; ours suffices
 
@@ -288,7 +289,7 @@ def assemble_dataset(task: TaskConfig, cfg: GenerateConfig, work: Path, root: Pa
             dataset.add_frame(
                 {
                     "observation.state": state[t],
-                    "observation.phase": phase[t : t + 1],
+                    PHASE_KEY: phase[t : t + 1],
                     "action": action[t],
                     "task": task.language,
                 }

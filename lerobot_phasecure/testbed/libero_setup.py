@@ -33,7 +33,7 @@ def import_libero() -> ModuleType:
     """
     config_dir = _private_config_dir()
     os.environ["LIBERO_CONFIG_PATH"] = config_dir
-    import libero.libero as libero  # noqa: PLC0415  (must follow the environment variable)
+    import libero.libero as libero
 
     if not os.path.isfile(os.path.join(config_dir, "config.yaml")):
         libero.set_libero_default_path()
@@ -47,7 +47,7 @@ def bddl_path(suite: str, task_id: int) -> tuple[str, str]:
         ValueError: for an unknown suite or a task id outside the suite.
     """
     libero = import_libero()
-    from libero.libero import benchmark  # noqa: PLC0415
+    from libero.libero import benchmark
 
     suites = benchmark.get_benchmark_dict()
     if suite.lower() not in suites:
@@ -65,7 +65,7 @@ def bddl_path(suite: str, task_id: int) -> tuple[str, str]:
 def bddl_object_names(path: str) -> list[str]:
     """Names of every object and fixture a BDDL file declares (parsed without simulating)."""
     import_libero()
-    from libero.libero.envs.bddl_utils import robosuite_parse_problem  # noqa: PLC0415
+    from libero.libero.envs.bddl_utils import robosuite_parse_problem
 
     problem = robosuite_parse_problem(path)
     names: list[str] = []

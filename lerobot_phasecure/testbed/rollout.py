@@ -8,9 +8,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from lerobot_phasecure.engine.phases import PHASE_KEY
 from lerobot_phasecure.testbed.env import STATE_INDEX, LiberoPickPlaceEnv, policy_observation
 from lerobot_phasecure.testbed.tracker import PhaseTracker
-
 
 PROGRESS = STATE_INDEX["phase_progress"]
 
@@ -84,7 +84,7 @@ def run_episode(
         obs = policy_observation(raw, 0, 0.0)
         phase, progress = tracker.update(obs["observation.state"])
         obs["observation.state"][PROGRESS] = progress
-        obs["observation.phase"][0] = int(phase)
+        obs[PHASE_KEY][0] = int(phase)
         obs["task"] = env.language
         t0 = time.perf_counter()
         action = np.asarray(policy.act(obs), dtype=np.float32).reshape(4)

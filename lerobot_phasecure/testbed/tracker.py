@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from lerobot_phasecure.phases import Phase
+from lerobot_phasecure.engine.phases import Phase
 from lerobot_phasecure.testbed.config import TaskConfig
 from lerobot_phasecure.testbed.env import STATE_INDEX
 

@@ -8,9 +8,7 @@ from lerobot.configs import FeatureType, NormalizationMode, PreTrainedConfig
 from lerobot.optim import AdamConfig
 from lerobot.utils.constants import ACTION
 
-from lerobot_phasecure.phases import NUM_PHASES
-
-PHASE_KEY = "observation.phase"
+from lerobot_phasecure.engine.phases import NUM_PHASES, PHASE_KEY
 
 
 @PreTrainedConfig.register_subclass("phase_mlp")
@@ -146,7 +144,7 @@ class PhaseMLPConfig(PreTrainedConfig):
         missing = [key for key in keys if key not in inputs]
         if missing:
             raise ValueError(f"state_keys names features the dataset lacks: {missing}; it has: {have}.")
-        self.state_dim  # noqa: B018 - raises on a non-flat feature
+        self.state_dim
         if ACTION not in outputs:
             raise ValueError(f"phase_mlp needs an {ACTION!r} output feature; the dataset has: {sorted(outputs) or 'none'}.")
         if len(outputs[ACTION].shape) != 1:

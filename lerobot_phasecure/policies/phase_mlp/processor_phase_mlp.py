@@ -6,7 +6,6 @@ from typing import Any
 
 import numpy as np
 import torch
-
 from lerobot.processor import PolicyAction, PolicyProcessorPipeline
 from lerobot.processor.factory import make_default_policy_processor_steps, make_policy_processor_pipelines
 

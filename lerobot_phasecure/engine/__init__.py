@@ -1,0 +1,1 @@
+"""The curation engine: dataset -> episodes -> phases -> segments -> metrics -> strategy -> kept -> dataset out."""

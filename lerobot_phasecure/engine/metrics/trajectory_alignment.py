@@ -1,0 +1,39 @@
+"""Trajectory alignment: how closely a segment follows the dataset's typical path."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from lerobot_phasecure.engine.metrics.base import Metric, Segments, described_rows, nan_rows
+
+POINTS = 32
+
+
+class TrajectoryAlignment(Metric):
+    """Minus the root-mean-square distance between a segment's time-normalised path
+    (moving state channels at `points` fractions of the segment, z-scored per channel)
+    and the per-point median path of the dataset. Higher is better aligned."""
+
+    name = "trajectory_alignment"
+    fitted = True
+
+    def __init__(self, points: int = POINTS):
+        self.points = points
+
+    def describe(self, segments: Segments) -> np.ndarray:
+        path = segments.resampled(segments.states[:, :, segments.motion_channels], self.points)
+        return nan_rows(path.reshape(segments.num, -1), segments)
+
+    def fit(self, descriptions: np.ndarray) -> "TrajectoryAlignment":
+        path = descriptions[described_rows(descriptions)].reshape(-1, self.points, descriptions.shape[1] // self.points)
+        flat = path.reshape(-1, path.shape[2])
+        self.mean_ = flat.mean(axis=0)
+        std = flat.std(axis=0)
+        self.scale_ = np.where(std > 1e-12, std, 1.0)
+        self.median_ = np.median((path - self.mean_) / self.scale_, axis=0)
+        return self
+
+    def score_described(self, descriptions: np.ndarray) -> np.ndarray:
+        path = descriptions.reshape(len(descriptions), self.points, -1)
+        z = (path - self.mean_) / self.scale_
+        return -np.sqrt(((z - self.median_[None]) ** 2).mean(axis=(1, 2)))

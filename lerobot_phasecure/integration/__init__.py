@@ -1,0 +1,1 @@
+"""How LeRobot finds this package: plugin discovery and the lerobot-train dataset filter."""
