@@ -88,6 +88,7 @@ def worker(kind: str, root: Path, out: Path) -> dict:
         return {"seconds": 0.0}
     if kind == "import_lerobot":
         from lerobot.datasets.dataset_tools import delete_episodes
+
         return {"seconds": 0.0}
     if kind in ("fast", "fast_phase"):
         from lerobot_phasecure.engine.dataset_writer import write_episode_subset
@@ -97,8 +98,12 @@ def worker(kind: str, root: Path, out: Path) -> dict:
             import pyarrow.parquet as pq
 
             lengths = pq.read_table(root / "meta" / "episodes", columns=["length"]).column("length").to_numpy()
-            extra = {"observation.phase": ({e: np.arange(lengths[e]) * 4 // lengths[e] for e in kept},
-                                           {"dtype": "int64", "shape": [1], "names": ["phase"]})}
+            extra = {
+                "observation.phase": (
+                    {e: np.arange(lengths[e]) * 4 // lengths[e] for e in kept},
+                    {"dtype": "int64", "shape": [1], "names": ["phase"]},
+                )
+            }
         t0 = time.perf_counter()
         write_episode_subset(root, kept, out, "local/bench_curated", extra_features=extra)
         return {"seconds": time.perf_counter() - t0}
@@ -135,8 +140,14 @@ def measure(kind: str, root: Path) -> dict:
 def measure_curate(root: Path) -> dict:
     """`phasecure curate` as a user runs it: wall time of the whole process, peak memory."""
     with tempfile.TemporaryDirectory(dir=root.parent) as tmp:
-        args = ["curate", f"--dataset.root={root}", f"--output_root={Path(tmp) / 'curated'}",
-                "--curation.strategy=uniform", "--curation.metric=gripper_timing", "--curation.keep_fraction=0.75"]
+        args = [
+            "curate",
+            f"--dataset.root={root}",
+            f"--output_root={Path(tmp) / 'curated'}",
+            "--curation.strategy=uniform",
+            "--curation.metric=gripper_timing",
+            "--curation.keep_fraction=0.75",
+        ]
         code = CURATE_WRAPPER.format(bench_dir=str(Path(__file__).resolve().parent), args=args)
         t0 = time.perf_counter()
         proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
@@ -170,29 +181,50 @@ def main() -> None:
     print(f"cores: {len(os.sched_getaffinity(0))}, load average: {os.getloadavg()[0]:.1f}", flush=True)
     kept = len(kept_of(args.episodes))
     floors = {kind: measure(kind, root)["peak_mb"] for kind in ("import_writer", "import_lerobot")}
-    print(f"imports alone: fast writer peak {floors['import_writer']:.0f} MB, "
-          f"LeRobot's dataset_tools peak {floors['import_lerobot']:.0f} MB", flush=True)
+    print(
+        f"imports alone: fast writer peak {floors['import_writer']:.0f} MB, "
+        f"LeRobot's dataset_tools peak {floors['import_lerobot']:.0f} MB",
+        flush=True,
+    )
     fast = measure("fast", root)
-    print(f"fast writer, {kept} of {args.episodes} episodes: {fast['seconds']:.2f} s "
-          f"(process {fast['wall']:.1f} s), peak {fast['peak_mb']:.0f} MB", flush=True)
+    print(
+        f"fast writer, {kept} of {args.episodes} episodes: {fast['seconds']:.2f} s "
+        f"(process {fast['wall']:.1f} s), peak {fast['peak_mb']:.0f} MB",
+        flush=True,
+    )
     phase = measure("fast_phase", root)
-    print(f"fast writer + observation.phase, {kept} of {args.episodes}: {phase['seconds']:.2f} s "
-          f"(process {phase['wall']:.1f} s), peak {phase['peak_mb']:.0f} MB", flush=True)
+    print(
+        f"fast writer + observation.phase, {kept} of {args.episodes}: {phase['seconds']:.2f} s "
+        f"(process {phase['wall']:.1f} s), peak {phase['peak_mb']:.0f} MB",
+        flush=True,
+    )
     if not args.skip_delete:
         ref = measure("delete", root)
-        print(f"delete_episodes, {kept} of {args.episodes}: {ref['seconds']:.1f} s "
-              f"(process {ref['wall']:.1f} s), peak {ref['peak_mb']:.0f} MB", flush=True)
-        print(f"ratio delete_episodes / fast writer: {ref['seconds'] / fast['seconds']:.0f}x in time, "
-              f"{ref['peak_mb'] / fast['peak_mb']:.1f}x in peak memory", flush=True)
+        print(
+            f"delete_episodes, {kept} of {args.episodes}: {ref['seconds']:.1f} s "
+            f"(process {ref['wall']:.1f} s), peak {ref['peak_mb']:.0f} MB",
+            flush=True,
+        )
+        print(
+            f"ratio delete_episodes / fast writer: {ref['seconds'] / fast['seconds']:.0f}x in time, "
+            f"{ref['peak_mb'] / fast['peak_mb']:.1f}x in peak memory",
+            flush=True,
+        )
     curate = measure_curate(root)
-    print(f"phasecure curate end to end, {args.episodes} episodes (kept {curate['kept']}): "
-          f"{curate['wall']:.1f} s, peak {curate['peak_mb']:.0f} MB", flush=True)
+    print(
+        f"phasecure curate end to end, {args.episodes} episodes (kept {curate['kept']}): "
+        f"{curate['wall']:.1f} s, peak {curate['peak_mb']:.0f} MB",
+        flush=True,
+    )
     if not args.skip_10k:
         large = Path(f"outputs/bench/filter_{args.large}")
         build(large, args.large)
         big = measure("fast", large)
-        print(f"fast writer, {len(kept_of(args.large))} of {args.large} episodes: {big['seconds']:.2f} s "
-              f"(process {big['wall']:.1f} s), peak {big['peak_mb']:.0f} MB", flush=True)
+        print(
+            f"fast writer, {len(kept_of(args.large))} of {args.large} episodes: {big['seconds']:.2f} s "
+            f"(process {big['wall']:.1f} s), peak {big['peak_mb']:.0f} MB",
+            flush=True,
+        )
 
 
 if __name__ == "__main__":

@@ -38,10 +38,15 @@ def synthetic_batch(num: int, seed: int = 0) -> EpisodeBatch:
     closed = (frame >= bounds[:, Phase.LIFT, 0:1]) & (frame < bounds[:, Phase.TRANSPORT, 1:2] - 10)
     states[:, :, -1] = np.where(closed, 0.0, 0.04)
     return EpisodeBatch(
-        episode_index=np.arange(num), states=states, actions=actions,
-        lengths=STEPS + rng.integers(0, 40, num), bounds=bounds,
+        episode_index=np.arange(num),
+        states=states,
+        actions=actions,
+        lengths=STEPS + rng.integers(0, 40, num),
+        bounds=bounds,
         state_names=[f"joint_{i}" for i in range(STATE_DIM - 1)] + ["gripper"],
-        action_names=[f"a{i}" for i in range(ACTION_DIM)], gripper_channel=STATE_DIM - 1, fps=20.0,
+        action_names=[f"a{i}" for i in range(ACTION_DIM)],
+        gripper_channel=STATE_DIM - 1,
+        fps=20.0,
         phase_source="labels",
     )
 
@@ -59,8 +64,16 @@ def run_suite(batch: EpisodeBatch) -> None:
     for metric in METRIC_NAMES:
         curate(batch, "global", metric=metric)
         curate(batch, "uniform", metric=metric)
-    curate(batch, "phase_gated", phase_metrics={"PREGRASP": "isolation_forest", "DESCEND": "knn_distance",
-                                                "LIFT": "gripper_timing", "TRANSPORT": "smoothness"})
+    curate(
+        batch,
+        "phase_gated",
+        phase_metrics={
+            "PREGRASP": "isolation_forest",
+            "DESCEND": "knn_distance",
+            "LIFT": "gripper_timing",
+            "TRANSPORT": "smoothness",
+        },
+    )
 
 
 def score_all(batch: EpisodeBatch) -> None:
@@ -79,7 +92,9 @@ def per_episode_baseline(batch: EpisodeBatch) -> None:
             if metric.fitted:
                 metric.fit(metric.describe(segs))
             for i in range(batch.num_episodes):
-                one = make_segments(batch.subset(np.array([i])), phase, motion=segs.motion_channels, context=segs.context)
+                one = make_segments(
+                    batch.subset(np.array([i])), phase, motion=segs.motion_channels, context=segs.context
+                )
                 if name == "smoothness":
                     n = max(int(one.length[0]) - 1, 1)
                     sparc(one.speed()[0, :n], batch.fps)
@@ -106,24 +121,30 @@ def main() -> None:
     print(f"cores available: {len(os.sched_getaffinity(0))}, load average at start: {os.getloadavg()[0]:.1f}")
     batch = synthetic_batch(args.episodes)
     wall, cpu = timed(run_suite, batch)
-    print(f"suite (7 metrics x global+uniform, + phase_gated), {args.episodes} episodes: {wall:.2f} s wall, "
-          f"{cpu:.2f} s CPU ({args.episodes / wall:,.0f} episodes/s)")
+    print(
+        f"suite (7 metrics x global+uniform, + phase_gated), {args.episodes} episodes: {wall:.2f} s wall, "
+        f"{cpu:.2f} s CPU ({args.episodes / wall:,.0f} episodes/s)"
+    )
     wall, cpu = timed(score_all, batch)
     print(f"every metric on every segment (score_all), {args.episodes} episodes: {wall:.2f} s wall, {cpu:.2f} s CPU")
 
     small = batch.subset(np.arange(args.baseline_episodes))
     naive_wall, naive_cpu = timed(per_episode_baseline, small)
     ours_wall, ours_cpu = timed(score_all, small)
-    print(f"per-episode baseline, every metric on every segment, {args.baseline_episodes} episodes: "
-          f"{naive_wall:.2f} s wall ({naive_cpu:.2f} s CPU); batched: {ours_wall:.2f} s wall ({ours_cpu:.2f} s CPU); "
-          f"speed-up x{naive_cpu / ours_cpu:.1f} in CPU time")
+    print(
+        f"per-episode baseline, every metric on every segment, {args.baseline_episodes} episodes: "
+        f"{naive_wall:.2f} s wall ({naive_cpu:.2f} s CPU); batched: {ours_wall:.2f} s wall ({ours_cpu:.2f} s CPU); "
+        f"speed-up x{naive_cpu / ours_cpu:.1f} in CPU time"
+    )
 
     small_peak = streaming_peak(batch.subset(np.arange(args.episodes // 10)))
     big_peak = streaming_peak(batch)
-    print(f"peak working memory of {', '.join(STREAMING)} (chunks of 1024): "
-          f"{small_peak:.0f} MB at {args.episodes // 10} episodes, {big_peak:.0f} MB at {args.episodes} "
-          f"(ratio {big_peak / small_peak:.2f}; the data itself is "
-          f"{(batch.states.nbytes + batch.actions.nbytes) / 1e6:.0f} MB)")
+    print(
+        f"peak working memory of {', '.join(STREAMING)} (chunks of 1024): "
+        f"{small_peak:.0f} MB at {args.episodes // 10} episodes, {big_peak:.0f} MB at {args.episodes} "
+        f"(ratio {big_peak / small_peak:.2f}; the data itself is "
+        f"{(batch.states.nbytes + batch.actions.nbytes) / 1e6:.0f} MB)"
+    )
 
 
 if __name__ == "__main__":

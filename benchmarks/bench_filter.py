@@ -19,7 +19,9 @@ from pathlib import Path
 
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
-SELECTION = '{"PREGRASP": "isolation_forest", "DESCEND": "knn_distance", "LIFT": "gripper_timing", "TRANSPORT": "smoothness"}'
+SELECTION = (
+    '{"PREGRASP": "isolation_forest", "DESCEND": "knn_distance", "LIFT": "gripper_timing", "TRANSPORT": "smoothness"}'
+)
 
 
 def main() -> None:
@@ -59,9 +61,11 @@ def main() -> None:
         t0 = time.perf_counter()
         dataset_filter.kept_episode_stats(root, cfg.episodes)
         stats = time.perf_counter() - t0
-        print(f"filter {name}: resolve {resolve:.2f} s + kept-episode stats {stats:.2f} s "
-              f"= {resolve + stats:.2f} s ({(resolve + stats) / base:.1f}x the dataset construction); "
-              f"kept {len(cfg.episodes)} of {args.episodes}")
+        print(
+            f"filter {name}: resolve {resolve:.2f} s + kept-episode stats {stats:.2f} s "
+            f"= {resolve + stats:.2f} s ({(resolve + stats) / base:.1f}x the dataset construction); "
+            f"kept {len(cfg.episodes)} of {args.episodes}"
+        )
 
 
 if __name__ == "__main__":

@@ -64,7 +64,10 @@ def bench_overhead(task_name: str, rollouts: int) -> None:
     for _ in range(n_raw):
         raw_env.step(action)
     raw_rate = n_raw / (time.perf_counter() - t0)
-    print(f"[1] {task_name}: raw LIBERO step, arm idle {raw_rate:7.1f} steps/s ({1000 / raw_rate:.2f} ms/step, {n_raw} steps)")
+    print(
+        f"[1] {task_name}: raw LIBERO step, arm idle {raw_rate:7.1f} steps/s "
+        f"({1000 / raw_rate:.2f} ms/step, {n_raw} steps)"
+    )
     for label, policy, horizon in (("scripted expert", ScriptedExpert(task), None), ("2x256 MLP", MLPPolicy(), 150)):
         sim0, steps0, policy_s = env.sim_time, env.sim_steps, 0.0
         t0 = time.perf_counter()
@@ -98,17 +101,25 @@ def bench_workers(task_name: str, rollouts: int) -> None:
     walls = {}
     for workers in (1, 2):
         t0 = time.perf_counter()
-        with mp.get_context("spawn").Pool(workers, initializer=ev._init_worker, initargs=(task, ev.expert_factory(task))) as pool:
+        with mp.get_context("spawn").Pool(
+            workers, initializer=ev._init_worker, initargs=(task, ev.expert_factory(task))
+        ) as pool:
             pool.map(ev._rollout, jobs[:workers], chunksize=1)  # warm-up: every worker built
             startup = time.perf_counter() - t0
             t1 = time.perf_counter()
             out = pool.map(ev._rollout, jobs, chunksize=1)
             walls[workers] = time.perf_counter() - t1
         steps = sum(o[2] for o in out)
-        print(f"[2] {task_name}: {workers} worker(s): start-up + 1st rollout {startup:5.1f} s; then {rollouts} rollouts "
-              f"in {walls[workers]:5.1f} s = {steps / walls[workers]:6.1f} steps/s, {sum(o[1] for o in out)}/{rollouts} success")  # fmt: skip
-    print(f"[2] speed-up of 2 warm workers over 1: {walls[1] / walls[2]:.2f}x (os.cpu_count()={os.cpu_count()}, "
-          f"load average {os.getloadavg()[0]:.1f})")  # fmt: skip
+        successes = sum(o[1] for o in out)
+        print(
+            f"[2] {task_name}: {workers} worker(s): start-up + 1st rollout {startup:5.1f} s; then {rollouts} "
+            f"rollouts in {walls[workers]:5.1f} s = {steps / walls[workers]:6.1f} steps/s, "
+            f"{successes}/{rollouts} success"
+        )
+    print(
+        f"[2] speed-up of 2 warm workers over 1: {walls[1] / walls[2]:.2f}x (os.cpu_count()={os.cpu_count()}, "
+        f"load average {os.getloadavg()[0]:.1f})"
+    )
 
 
 def bench_generate(task_name: str, episodes: int, defective: int) -> None:

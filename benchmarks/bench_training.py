@@ -42,7 +42,12 @@ def synthetic_dataset(root: Path, num_episodes: int, seed: int) -> Path:
     from lerobot_phasecure.engine.synthetic import make_episodes, write_dataset
 
     episodes = make_episodes(
-        num_episodes, seed=seed, descend_frames=40, lift_frames=40, pregrasp_frames=(100, 120), transport_frames=(100, 120)
+        num_episodes,
+        seed=seed,
+        descend_frames=40,
+        lift_frames=40,
+        pregrasp_frames=(100, 120),
+        transport_frames=(100, 120),
     )
     return write_dataset(episodes, root, ground_truth=False)
 
@@ -135,10 +140,15 @@ def main() -> int:
         lerobot_loop = max(results["lerobot_wall_s"] - results["lerobot_startup_s"], 1e-9)
         inproc_train = json.loads((tmp / "inproc_cmp" / SUMMARY_FILENAME).read_text())["train_s"]
         print(f"\nhead-to-head, {steps} optimiser steps ({args.compare_epochs} epochs) at batch {args.batch_size}:")
-        print(f"  lerobot-train     wall {results['lerobot_wall_s']:7.2f} s   (start-up alone, 1-step run: "
-              f"{results['lerobot_startup_s']:.2f} s; loop ~{lerobot_loop:.2f} s = {lerobot_loop / steps * 1e3:.2f} ms/step)")  # fmt: skip
-        print(f"  in-process        wall {results['inproc_wall_s']:7.2f} s   (loop {inproc_train:.2f} s = "
-              f"{inproc_train / steps * 1e3:.2f} ms/step)")  # fmt: skip
+        per_step = lerobot_loop / steps * 1e3
+        print(
+            f"  lerobot-train     wall {results['lerobot_wall_s']:7.2f} s   (start-up alone, 1-step run: "
+            f"{results['lerobot_startup_s']:.2f} s; loop ~{lerobot_loop:.2f} s = {per_step:.2f} ms/step)"
+        )
+        print(
+            f"  in-process        wall {results['inproc_wall_s']:7.2f} s   (loop {inproc_train:.2f} s = "
+            f"{inproc_train / steps * 1e3:.2f} ms/step)"
+        )
         print(f"  ratio lerobot-train / in-process: wall {results['lerobot_wall_s'] / results['inproc_wall_s']:.1f}x, "
               f"loop only {lerobot_loop / inproc_train:.1f}x")  # fmt: skip
 
@@ -148,10 +158,12 @@ def main() -> int:
                                 batch_size=args.batch_size, num_threads=args.threads)  # fmt: skip
             full = time.perf_counter() - start
             summary = json.loads((tmp / "inproc_full" / SUMMARY_FILENAME).read_text())
-            print(f"\nin-process full schedule: {args.epochs} epochs, {summary['optimizer_steps']} steps on {num_eps} "
-                  f"episodes / {num_frames} frames: {full:.1f} s wall (final loss {summary['final_loss']:.3g})")  # fmt: skip
-            print(f"  lerobot-train for the same steps, extrapolated from its loop rate: "
-                  f"~{results['lerobot_startup_s'] + lerobot_loop / steps * summary['optimizer_steps']:.0f} s")  # fmt: skip
+            print(
+                f"\nin-process full schedule: {args.epochs} epochs, {summary['optimizer_steps']} steps on {num_eps} "
+                f"episodes / {num_frames} frames: {full:.1f} s wall (final loss {summary['final_loss']:.3g})"
+            )
+            extrapolated = results["lerobot_startup_s"] + lerobot_loop / steps * summary["optimizer_steps"]
+            print(f"  lerobot-train for the same steps, extrapolated from its loop rate: ~{extrapolated:.0f} s")
 
         ms = inference_ms(ckpt, root, args.inference_steps)
         print(f"\npolicy inference (CheckpointPolicy.act, one frame, pre+MLP+post): {ms:.3f} ms/step")

@@ -64,8 +64,13 @@ def so101_rest_closed(tmp_path_factory):
     and one episode that never grasps."""
     root = tmp_path_factory.mktemp("so101_rest") / "so101_rest_closed"
     episodes = make_episodes(
-        REST_CLOSED["num_episodes"], num_defective=REST_CLOSED["num_defective"], never_grasp=REST_CLOSED["never_grasp"],
-        seed=REST_CLOSED["seed"], joint_space=True, gripper_profile="rest_closed", transport_frames=(30, 60),
+        REST_CLOSED["num_episodes"],
+        num_defective=REST_CLOSED["num_defective"],
+        never_grasp=REST_CLOSED["never_grasp"],
+        seed=REST_CLOSED["seed"],
+        joint_space=True,
+        gripper_profile="rest_closed",
+        transport_frames=(30, 60),
     )
     write_dataset(episodes, root, repo_id="someone/so101_rest_closed", with_phase_labels=False)
     return root, episodes
@@ -96,8 +101,9 @@ def dexterous_dataset(tmp_path_factory):
     no labels; 3 jerky and 2 frozen episodes among 20."""
     root = tmp_path_factory.mktemp("dexterous") / "dexterous"
     episodes = make_dexterous(20, jerky=3, frozen=2, seed=14)
-    write_dataset(episodes, root, repo_id="someone/dexterous", with_phase_labels=False, state_key="state",
-                  action_key="actions")
+    write_dataset(
+        episodes, root, repo_id="someone/dexterous", with_phase_labels=False, state_key="state", action_key="actions"
+    )
     return root, episodes
 
 
@@ -116,9 +122,24 @@ def lerobot_train(*args, env: dict | None = None):
     import subprocess
     import sys
 
-    cmd = [str(Path(sys.executable).parent / "lerobot-train"), "--policy.device=cpu", "--policy.push_to_hub=false",
-           "--steps=2", "--batch_size=4", "--num_workers=0", "--save_freq=2", *logging_off(), *args]
-    full_env = {**os.environ, "HF_HUB_OFFLINE": "1", "WANDB_MODE": "disabled", "CUDA_VISIBLE_DEVICES": "", **(env or {})}
+    cmd = [
+        str(Path(sys.executable).parent / "lerobot-train"),
+        "--policy.device=cpu",
+        "--policy.push_to_hub=false",
+        "--steps=2",
+        "--batch_size=4",
+        "--num_workers=0",
+        "--save_freq=2",
+        *logging_off(),
+        *args,
+    ]
+    full_env = {
+        **os.environ,
+        "HF_HUB_OFFLINE": "1",
+        "WANDB_MODE": "disabled",
+        "CUDA_VISIBLE_DEVICES": "",
+        **(env or {}),
+    }
     proc = subprocess.run(cmd, capture_output=True, text=True, env=full_env, timeout=600)
     if proc.returncode != 0:
         raise AssertionError(f"lerobot-train failed:\n{proc.stdout[-3000:]}\n{proc.stderr[-6000:]}")
@@ -130,8 +151,13 @@ def phasecure(*args, check: bool = True, env: dict | None = None):
     import subprocess
     import sys
 
-    proc = subprocess.run([sys.executable, "-m", "lerobot_phasecure.cli", *args], capture_output=True, text=True,
-                          timeout=300, env={**os.environ, **(env or {})})
+    proc = subprocess.run(
+        [sys.executable, "-m", "lerobot_phasecure.cli", *args],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env={**os.environ, **(env or {})},
+    )
     if check and proc.returncode != 0:
         raise AssertionError(f"phasecure {' '.join(args)} failed:\n{proc.stdout}\n{proc.stderr}")
     return proc

@@ -45,7 +45,7 @@ def find_cycle(graph: dict[str, set[str]]) -> list[str] | None:
         stack.append(node)
         for nxt in sorted(graph[node]):
             if state.get(nxt) == 1:
-                return stack[stack.index(nxt):] + [nxt]
+                return stack[stack.index(nxt) :] + [nxt]
             if nxt not in state and (found := visit(nxt)):
                 return found
         stack.pop()
@@ -80,3 +80,28 @@ def test_every_folder_says_in_its_first_line_what_it_is():
     for init in PACKAGE.rglob("__init__.py"):
         doc = ast.get_docstring(ast.parse(init.read_text()))
         assert doc and doc.splitlines()[0].strip(), f"{init.relative_to(PACKAGE.parent)} has no docstring"
+
+
+def test_curate_the_command_line_and_the_filter_share_one_set_of_defaults():
+    import dataclasses
+    import inspect
+
+    from lerobot_phasecure import curate
+    from lerobot_phasecure.cli.configs import DatasetSource
+    from lerobot_phasecure.engine.settings import CurationSettings, ReadSettings
+    from lerobot_phasecure.integration import filter as dataset_filter
+
+    signature = inspect.signature(curate).parameters
+    curation, reading = CurationSettings(), ReadSettings()
+    for name in ("strategy", "aggregate", "keep_fraction", "selection", "threshold", "phase_metrics"):
+        assert signature[name].default == getattr(curation, name), name
+    for name in ReadSettings.__dataclass_fields__:
+        assert signature[name].default == getattr(reading, name), name
+        assert getattr(DatasetSource(), name) == getattr(reading, name), name
+    # curate's metric=None means the default metric for global and uniform.
+    assert signature["metric"].default is None and curation.metric == "gripper_timing"
+    dataset_filter.install()
+    fields = {f.name: f.default for f in dataclasses.fields(dataset_filter.FilteredDatasetConfig)}
+    assert fields["filter_keep"] == curation.keep_fraction and fields["filter_aggregate"] == curation.aggregate
+    for name in ("state_key", "action_key", "phase_key", "gripper_channel", "truncate"):
+        assert fields[f"filter_{name}"] == getattr(reading, name), name

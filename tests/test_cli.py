@@ -13,8 +13,9 @@ KEEP_CLEAN = ["--curation.strategy=uniform", "--curation.metric=gripper_timing",
 
 
 def phasecure(*args, check=True):
-    proc = subprocess.run([sys.executable, "-m", "lerobot_phasecure.cli", *args], capture_output=True, text=True,
-                          timeout=300)
+    proc = subprocess.run(
+        [sys.executable, "-m", "lerobot_phasecure.cli", *args], capture_output=True, text=True, timeout=300
+    )
     if check and proc.returncode != 0:
         raise AssertionError(f"phasecure {' '.join(args)} failed:\n{proc.stdout}\n{proc.stderr}")
     return proc
@@ -50,11 +51,15 @@ def test_curate_keeps_the_clean_episodes_in_a_new_dataset(contaminated_dataset, 
     source = LeRobotDataset("local/source", root=contaminated_dataset)
     assert curated.meta.total_episodes == len(clean)
     # Statistics are recomputed over the kept episodes only.
-    kept_states = np.concatenate([
-        np.stack(source.hf_dataset.filter(lambda e: e["episode_index"] == i)["observation.state"]) for i in clean
-    ])
-    np.testing.assert_allclose(curated.meta.stats["observation.state"]["mean"], kept_states.mean(axis=0), rtol=1e-4, atol=1e-6)
-    assert not np.allclose(source.meta.stats["observation.state"]["mean"], kept_states.mean(axis=0), rtol=1e-4, atol=1e-6)
+    kept_states = np.concatenate(
+        [np.stack(source.hf_dataset.filter(lambda e: e["episode_index"] == i)["observation.state"]) for i in clean]
+    )
+    np.testing.assert_allclose(
+        curated.meta.stats["observation.state"]["mean"], kept_states.mean(axis=0), rtol=1e-4, atol=1e-6
+    )
+    assert not np.allclose(
+        source.meta.stats["observation.state"]["mean"], kept_states.mean(axis=0), rtol=1e-4, atol=1e-6
+    )
 
 
 def test_existing_or_overlapping_output_is_refused_and_nothing_written(contaminated_dataset, tmp_path, digest):
@@ -70,8 +75,9 @@ def test_existing_or_overlapping_output_is_refused_and_nothing_written(contamina
         assert proc.returncode != 0 and "overlaps the source dataset" in proc.stderr
     assert digest(contaminated_dataset) == before
     # With --overwrite the old folder is replaced in one step.
-    phasecure("curate", f"--dataset.root={contaminated_dataset}", f"--output_root={existing}", "--overwrite=true",
-              *KEEP_CLEAN)
+    phasecure(
+        "curate", f"--dataset.root={contaminated_dataset}", f"--output_root={existing}", "--overwrite=true", *KEEP_CLEAN
+    )
     assert not (existing / "keep.txt").exists() and (existing / "meta" / "info.json").is_file()
     assert not list(tmp_path.glob(".exists.tmp-*"))
 
@@ -89,8 +95,14 @@ def test_bad_input_errors_name_the_problem(contaminated_dataset, tmp_path):
 @pytest.mark.parametrize("sub", ["score", "curate"])
 def test_help_explains_every_option(sub):
     text = " ".join(phasecure(sub, "--help").stdout.split())  # undo argparse line wrapping
-    for option in ("--dataset.root", "--dataset.phase_key", "--dataset.truncate", "--curation.strategy",
-                   "--curation.keep_fraction", "--curation.selection"):
+    for option in (
+        "--dataset.root",
+        "--dataset.phase_key",
+        "--dataset.truncate",
+        "--curation.strategy",
+        "--curation.keep_fraction",
+        "--curation.selection",
+    ):
         assert option in text
     assert "Fraction of episodes kept" in text and "gripper-state transitions" in text
 
@@ -107,12 +119,18 @@ def test_push_to_hub_uploads_with_a_provenance_card(contaminated_dataset, tmp_pa
     monkeypatch.setattr(huggingface_hub.HfApi, "upload_folder", lambda self, **kw: calls.setdefault("upload", kw))
     monkeypatch.setattr(huggingface_hub.HfApi, "create_tag", lambda self, *a, **kw: calls.setdefault("tag", kw))
     monkeypatch.setattr(huggingface_hub.HfApi, "delete_tag", lambda self, *a, **kw: None)
-    monkeypatch.setattr(huggingface_hub.DatasetCard, "push_to_hub",
-                        lambda self, **kw: calls.setdefault("card", (str(self), kw)))
+    monkeypatch.setattr(
+        huggingface_hub.DatasetCard, "push_to_hub", lambda self, **kw: calls.setdefault("card", (str(self), kw))
+    )
     out = tmp_path / "pushed"
-    cfg = CurateConfig(dataset=DatasetSource(root=str(contaminated_dataset)), output_root=str(out),
-                       output_repo_id="me/pick_place_curated", push_to_hub=True, private=True,
-                       curation=CurationSettings(strategy="uniform", metric="gripper_timing"))
+    cfg = CurateConfig(
+        dataset=DatasetSource(root=str(contaminated_dataset)),
+        output_root=str(out),
+        output_repo_id="me/pick_place_curated",
+        push_to_hub=True,
+        private=True,
+        curation=CurationSettings(strategy="uniform", metric="gripper_timing"),
+    )
     curate_script.run(cfg)
     assert calls["create_repo"]["repo_id"] == "me/pick_place_curated" and calls["create_repo"]["private"] is True
     assert calls["upload"]["folder_path"] == out

@@ -10,7 +10,12 @@ from lerobot_phasecure import CurationConfigError, Selection, curate, load_episo
 from lerobot_phasecure.engine.episodes import EpisodeBatch
 from lerobot_phasecure.engine.strategies import rank_normalise
 
-SELECTION = {"PREGRASP": "isolation_forest", "DESCEND": "knn_distance", "LIFT": "gripper_timing", "TRANSPORT": "smoothness"}
+SELECTION = {
+    "PREGRASP": "isolation_forest",
+    "DESCEND": "knn_distance",
+    "LIFT": "gripper_timing",
+    "TRANSPORT": "smoothness",
+}
 
 
 @pytest.fixture(scope="module")
@@ -68,32 +73,43 @@ def test_ranks_average_ties_and_put_nan_in_the_middle():
 
 
 def test_ties_are_broken_by_episode_index(batch):
-    same = EpisodeBatch(**{**batch.__dict__,
-                           "states": np.repeat(batch.states[:1], batch.num_episodes, 0),
-                           "actions": np.repeat(batch.actions[:1], batch.num_episodes, 0),
-                           "bounds": np.repeat(batch.bounds[:1], batch.num_episodes, 0),
-                           "episode_index": np.arange(batch.num_episodes)[::-1].copy()})
+    same = EpisodeBatch(
+        **{
+            **batch.__dict__,
+            "states": np.repeat(batch.states[:1], batch.num_episodes, 0),
+            "actions": np.repeat(batch.actions[:1], batch.num_episodes, 0),
+            "bounds": np.repeat(batch.bounds[:1], batch.num_episodes, 0),
+            "episode_index": np.arange(batch.num_episodes)[::-1].copy(),
+        }
+    )
     result = curate(same, "uniform", metric="smoothness", keep_fraction=0.25)
     assert result.kept_episodes == [0, 1, 2, 3, 4, 5]
 
 
 def test_threshold_falls_back_to_the_uniform_metric_below_it(batch):
     success = {"PREGRASP": 0.9, "DESCEND": 0.4, "LIFT": 0.95, "TRANSPORT": 0.7}
-    result = curate(batch, "phase_gated", phase_metrics=SELECTION, threshold=0.6, phase_success=success,
-                    metric="gripper_timing")
+    result = curate(
+        batch, "phase_gated", phase_metrics=SELECTION, threshold=0.6, phase_success=success, metric="gripper_timing"
+    )
     assert result.settings["fallbacks"] == ["DESCEND"]
     assert result.settings["assignments"]["DESCEND"] == "gripper_timing"
     # A threshold every phase clears selects the same episodes as plain phase-gating.
-    high = curate(batch, "phase_gated", phase_metrics=SELECTION, threshold=0.3, phase_success=success,
-                  metric="gripper_timing")
+    high = curate(
+        batch, "phase_gated", phase_metrics=SELECTION, threshold=0.3, phase_success=success, metric="gripper_timing"
+    )
     plain = curate(batch, "phase_gated", phase_metrics=SELECTION)
     assert high.kept_episodes == plain.kept_episodes and high.settings["fallbacks"] == []
 
 
 def test_selection_file_is_read_as_written(batch, tmp_path):
     path = tmp_path / "selection.json"
-    Selection(phase_metrics=SELECTION, phase_success={"PREGRASP": 0.5, "DESCEND": 0.9, "LIFT": 0.9,
-              "TRANSPORT": 0.9}, uniform_metric="gripper_timing", threshold=0.6, extra={"task": "t"}).save(path)
+    Selection(
+        phase_metrics=SELECTION,
+        phase_success={"PREGRASP": 0.5, "DESCEND": 0.9, "LIFT": 0.9, "TRANSPORT": 0.9},
+        uniform_metric="gripper_timing",
+        threshold=0.6,
+        extra={"task": "t"},
+    ).save(path)
     assert json.loads(path.read_text())["task"] == "t"
     result = curate(batch, "phase_gated", selection=path)
     assert result.settings["fallbacks"] == ["PREGRASP"]
@@ -106,12 +122,17 @@ def test_selection_file_is_read_as_written(batch, tmp_path):
     [
         ({"strategy": "best"}, "Unknown strategy 'best'. Strategies are: global, uniform, phase_gated"),
         ({"strategy": "global", "metric": "magic"}, "Unknown metric 'magic'"),
-        ({"strategy": "uniform"}, "metric \\(for strategy=uniform\\) is required"),
+        ({"strategy": "uniform", "metric": ""}, "metric \\(for strategy=uniform\\) is required"),
         ({"strategy": "phase_gated"}, "phase_gated needs phase_metrics"),
         ({"strategy": "phase_gated", "phase_metrics": {**SELECTION, "GRASP": "smoothness"}}, "Unknown phase 'GRASP'"),
-        ({"strategy": "phase_gated", "phase_metrics": {"LIFT": "smoothness"}}, "no metric for PREGRASP, DESCEND, TRANSPORT"),
-        ({"strategy": "phase_gated", "phase_metrics": SELECTION, "threshold": 0.6, "metric": "smoothness"},
-         "phase_success lacks"),
+        (
+            {"strategy": "phase_gated", "phase_metrics": {"LIFT": "smoothness"}},
+            "no metric for PREGRASP, DESCEND, TRANSPORT",
+        ),
+        (
+            {"strategy": "phase_gated", "phase_metrics": SELECTION, "threshold": 0.6, "metric": "smoothness"},
+            "phase_success lacks",
+        ),
         ({"strategy": "global", "metric": "smoothness", "keep_fraction": 0.0}, "keep_fraction must be in \\(0, 1\\]"),
         ({"strategy": "global", "metric": "smoothness", "keep_fraction": 1.5}, "keep_fraction must be in \\(0, 1\\]"),
         ({"strategy": "global", "metric": "smoothness", "aggregate": "median"}, "Unknown aggregate 'median'"),
@@ -148,3 +169,12 @@ def test_a_metric_that_scores_every_episode_alike_is_named(batch, caplog):
     assert result.settings["no_signal"] == ["PREGRASP.gripper_timing"]
     assert "PREGRASP.gripper_timing: every episode has the same score" in caplog.text
     assert curate(batch, "phase_gated", phase_metrics=SELECTION).settings["no_signal"] == []
+
+
+def test_without_a_metric_global_and_uniform_use_the_default_one(batch):
+    # One set of defaults: curate(), `phasecure` and the filter all default to gripper timing.
+    assert (
+        curate(batch).settings["assignments"]
+        == curate(batch, "uniform", metric="gripper_timing").settings["assignments"]
+    )
+    assert curate(batch, "global").settings["assignments"] == {"trajectory": "gripper_timing"}

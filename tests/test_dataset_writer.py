@@ -32,9 +32,17 @@ PHASE_FEATURE = {"dtype": "int64", "shape": [1], "names": ["phase"]}
 # --- datasets --------------------------------------------------------------------------
 
 
-def _write_custom(root: Path, episodes, *, tasks: list[str], with_phase: bool = True,
-                  data_files_size_in_mb: float | None = None, chunks_size: int | None = None,
-                  video: bool = False, video_files_size_in_mb: float | None = None) -> Path:
+def _write_custom(
+    root: Path,
+    episodes,
+    *,
+    tasks: list[str],
+    with_phase: bool = True,
+    data_files_size_in_mb: float | None = None,
+    chunks_size: int | None = None,
+    video: bool = False,
+    video_files_size_in_mb: float | None = None,
+) -> Path:
     """A LeRobotDataset written with LeRobot's recorder: one task string per episode,
     optional small data files (several files and chunks) and an optional camera."""
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
@@ -46,11 +54,20 @@ def _write_custom(root: Path, episodes, *, tasks: list[str], with_phase: bool = 
     if with_phase:
         features[PHASE_KEY] = {"dtype": "int64", "shape": (1,), "names": ["phase"]}
     if video:
-        features["observation.images.cam"] = {"dtype": "video", "shape": (64, 64, 3),
-                                              "names": ["height", "width", "channels"]}
-    dataset = LeRobotDataset.create("local/custom", episodes.fps, features, root=root, use_videos=video,
-                                    data_files_size_in_mb=data_files_size_in_mb,
-                                    video_files_size_in_mb=video_files_size_in_mb)
+        features["observation.images.cam"] = {
+            "dtype": "video",
+            "shape": (64, 64, 3),
+            "names": ["height", "width", "channels"],
+        }
+    dataset = LeRobotDataset.create(
+        "local/custom",
+        episodes.fps,
+        features,
+        root=root,
+        use_videos=video,
+        data_files_size_in_mb=data_files_size_in_mb,
+        video_files_size_in_mb=video_files_size_in_mb,
+    )
     if chunks_size:
         dataset.meta.update_chunk_settings(chunks_size=chunks_size)
     rng = np.random.default_rng(0)
@@ -87,8 +104,9 @@ def multi_task_files(tmp_path_factory, episodes) -> Path:
     """Three tasks, one per episode in turn, and data files small enough that the ten
     episodes spread over several files in several chunks (two to four episodes a file)."""
     root = tmp_path_factory.mktemp("mt") / "multi"
-    return _write_custom(root, episodes, tasks=[f"task {i % 3}" for i in range(10)],
-                         data_files_size_in_mb=0.025, chunks_size=2)
+    return _write_custom(
+        root, episodes, tasks=[f"task {i % 3}" for i in range(10)], data_files_size_in_mb=0.025, chunks_size=2
+    )
 
 
 # --- comparison ------------------------------------------------------------------------
@@ -130,8 +148,9 @@ def assert_same_dataset(fast: Path, ref: Path, *, stats_rtol: float = 1e-9) -> N
     for feature in s_ref:
         assert set(s_fast[feature]) == set(s_ref[feature]), feature
         for stat in s_ref[feature]:
-            np.testing.assert_allclose(s_fast[feature][stat], s_ref[feature][stat], rtol=stats_rtol, atol=1e-12,
-                                       err_msg=f"{feature}/{stat}")
+            np.testing.assert_allclose(
+                s_fast[feature][stat], s_ref[feature][stat], rtol=stats_rtol, atol=1e-12, err_msg=f"{feature}/{stat}"
+            )
 
     t_fast = pd.read_parquet(fast / "meta" / "tasks.parquet")
     t_ref = pd.read_parquet(ref / "meta" / "tasks.parquet")
@@ -172,12 +191,15 @@ def _kept(total: int, drop: list[int]) -> list[int]:
 # --- sameness with delete_episodes -----------------------------------------------------
 
 
-@pytest.mark.parametrize("name, drop", [
-    ("with_phases", [1, 4, 5, 9]),
-    ("without_phases", [0, 2, 7]),
-    ("multi_task_files", [0, 3, 4, 8]),
-    ("multi_task_files", [5]),
-])
+@pytest.mark.parametrize(
+    "name, drop",
+    [
+        ("with_phases", [1, 4, 5, 9]),
+        ("without_phases", [0, 2, 7]),
+        ("multi_task_files", [0, 3, 4, 8]),
+        ("multi_task_files", [5]),
+    ],
+)
 def test_fast_writer_equals_delete_episodes(request, tmp_path, name, drop):
     source = request.getfixturevalue(name)
     ref = _delete_episodes(source, drop, tmp_path / "ref")
@@ -225,8 +247,9 @@ def test_the_comparison_can_fail(with_phases, tmp_path):
 @pytest.fixture(scope="module")
 def video_dataset(tmp_path_factory):
     """Six short episodes with a 64x64 camera, one video file per episode."""
-    eps = make_episodes(6, num_defective=3, seed=4, pregrasp_frames=(8, 10), transport_frames=(8, 10),
-                        descend_frames=4, lift_frames=4)
+    eps = make_episodes(
+        6, num_defective=3, seed=4, pregrasp_frames=(8, 10), transport_frames=(8, 10), descend_frames=4, lift_frames=4
+    )
     root = tmp_path_factory.mktemp("vid") / "video"
     return _write_custom(root, eps, tasks=["t"] * 6, video=True, video_files_size_in_mb=0.001), eps
 
@@ -279,16 +302,23 @@ def _assert_phase_copy(fast: Path, scratch: Path, phases: dict[int, np.ndarray],
     own = ("stats/episode_index/", "stats/index/")
     ep_fast = pq.read_table(fast / "meta" / "episodes").to_pandas()
     ep_scratch = pq.read_table(scratch / "meta" / "episodes").to_pandas()
-    assert [c for c in ep_fast.columns if not c.startswith(own)] == [c for c in ep_scratch.columns if not c.startswith(own)]
+    assert [c for c in ep_fast.columns if not c.startswith(own)] == [
+        c for c in ep_scratch.columns if not c.startswith(own)
+    ]
     for column in ep_scratch.columns:
         if column.startswith(own):
             continue
         for a, b in zip(ep_fast[column], ep_scratch[column]):
-            np.testing.assert_allclose(np.asarray(a, dtype=float) if column != "tasks" else 0,
-                                       np.asarray(b, dtype=float) if column != "tasks" else 0, rtol=1e-12,
-                                       err_msg=column)
-    assert pq.read_schema(fast / "meta/episodes/chunk-000/file-000.parquet").field(f"stats/{PHASE_KEY}/min").type == \
-        pq.read_schema(scratch / "meta/episodes/chunk-000/file-000.parquet").field(f"stats/{PHASE_KEY}/min").type
+            np.testing.assert_allclose(
+                np.asarray(a, dtype=float) if column != "tasks" else 0,
+                np.asarray(b, dtype=float) if column != "tasks" else 0,
+                rtol=1e-12,
+                err_msg=column,
+            )
+    assert (
+        pq.read_schema(fast / "meta/episodes/chunk-000/file-000.parquet").field(f"stats/{PHASE_KEY}/min").type
+        == pq.read_schema(scratch / "meta/episodes/chunk-000/file-000.parquet").field(f"stats/{PHASE_KEY}/min").type
+    )
 
     s_fast = json.loads((fast / "meta" / "stats.json").read_text())
     s_scratch = json.loads((scratch / "meta" / "stats.json").read_text())
@@ -296,8 +326,9 @@ def _assert_phase_copy(fast: Path, scratch: Path, phases: dict[int, np.ndarray],
     for feature in ("observation.state", "action", PHASE_KEY, "timestamp", "frame_index", "task_index"):
         for stat in s_scratch[feature]:
             # The recorder aggregates episode by episode, the copy all at once: rounding differs.
-            np.testing.assert_allclose(s_fast[feature][stat], s_scratch[feature][stat], rtol=1e-7, atol=1e-12,
-                                       err_msg=f"{feature}/{stat}")
+            np.testing.assert_allclose(
+                s_fast[feature][stat], s_scratch[feature][stat], rtol=1e-7, atol=1e-12, err_msg=f"{feature}/{stat}"
+            )
 
     dataset = LeRobotDataset("local/fast", root=fast)
     assert dataset.meta.features[PHASE_KEY]["shape"] == (1,)
@@ -310,8 +341,9 @@ def test_phase_feature_is_added(without_phases, episodes, tmp_path):
     kept = [0, 2, 3, 6, 8, 9]
     rng = np.random.default_rng(1)
     phases = {e: rng.integers(0, 4, len(episodes.states[e])).astype(np.int64) for e in kept}
-    write_episode_subset(without_phases, kept, tmp_path / "fast",
-                         extra_features={PHASE_KEY: (phases, dict(PHASE_FEATURE))})
+    write_episode_subset(
+        without_phases, kept, tmp_path / "fast", extra_features={PHASE_KEY: (phases, dict(PHASE_FEATURE))}
+    )
     scratch = write_dataset(_subset(episodes, kept, phases), tmp_path / "scratch", ground_truth=False)
     _assert_phase_copy(tmp_path / "fast", scratch, phases, kept)
 
@@ -320,8 +352,9 @@ def test_phase_feature_replaces_the_sources(with_phases, episodes, tmp_path):
     kept = [1, 2, 5, 7]
     phases = {e: (3 - episodes.phases[e]).astype(np.int64) for e in kept}  # differs from the recorded
     assert all((phases[e] != episodes.phases[e]).any() for e in kept)
-    write_episode_subset(with_phases, kept, tmp_path / "fast",
-                         extra_features={PHASE_KEY: (phases, dict(PHASE_FEATURE))})
+    write_episode_subset(
+        with_phases, kept, tmp_path / "fast", extra_features={PHASE_KEY: (phases, dict(PHASE_FEATURE))}
+    )
     scratch = write_dataset(_subset(episodes, kept, phases), tmp_path / "scratch", ground_truth=False)
     _assert_phase_copy(tmp_path / "fast", scratch, phases, kept)
 
@@ -329,8 +362,9 @@ def test_phase_feature_replaces_the_sources(with_phases, episodes, tmp_path):
 def test_phase_feature_in_several_files(multi_task_files, episodes, tmp_path):
     kept = [0, 1, 4, 5, 6, 9]
     phases = {e: np.roll(episodes.phases[e], 3).astype(np.int64) for e in kept}
-    write_episode_subset(multi_task_files, kept, tmp_path / "fast",
-                         extra_features={PHASE_KEY: (phases, dict(PHASE_FEATURE))})
+    write_episode_subset(
+        multi_task_files, kept, tmp_path / "fast", extra_features={PHASE_KEY: (phases, dict(PHASE_FEATURE))}
+    )
     data = pq.read_table(tmp_path / "fast" / "data").to_pandas()
     for new, old in enumerate(kept):
         rows = data[data["episode_index"] == new].sort_values("frame_index")
@@ -341,19 +375,29 @@ def test_phase_labels_are_checked(without_phases, episodes, tmp_path):
     kept = [0, 1]
     good = {e: episodes.phases[e].astype(np.int64) for e in kept}
     with pytest.raises(ValueError, match="episode 1"):
-        write_episode_subset(without_phases, kept, tmp_path / "a",
-                             extra_features={PHASE_KEY: ({**good, 1: good[1][:-1]}, dict(PHASE_FEATURE))})
+        write_episode_subset(
+            without_phases,
+            kept,
+            tmp_path / "a",
+            extra_features={PHASE_KEY: ({**good, 1: good[1][:-1]}, dict(PHASE_FEATURE))},
+        )
     with pytest.raises(ValueError, match="kept episode 1"):
-        write_episode_subset(without_phases, kept, tmp_path / "b",
-                             extra_features={PHASE_KEY: ({0: good[0]}, dict(PHASE_FEATURE))})
+        write_episode_subset(
+            without_phases, kept, tmp_path / "b", extra_features={PHASE_KEY: ({0: good[0]}, dict(PHASE_FEATURE))}
+        )
 
 
 # --- write_curated_dataset -------------------------------------------------------------
 
 
 def _result(kept: list[int], total: int) -> CurationResult:
-    scores = pd.DataFrame({"episode_index": range(total), "aggregate": np.linspace(0, 1, total),
-                           "kept": [i in kept for i in range(total)]})
+    scores = pd.DataFrame(
+        {
+            "episode_index": range(total),
+            "aggregate": np.linspace(0, 1, total),
+            "kept": [i in kept for i in range(total)],
+        }
+    )
     return CurationResult(kept, _kept(total, kept), scores, {"num_episodes": total, "strategy": "test"})
 
 
@@ -365,13 +409,15 @@ def test_write_curated_dataset_with_phase_labels(without_phases, episodes, tmp_p
     out = write_curated_dataset(without_phases, _result(kept, 10), tmp_path / "curated", phase_labels=phases)
     dataset = LeRobotDataset("local/curated", root=out)
     assert dataset.meta.total_episodes == 4 and PHASE_KEY in dataset.meta.features
-    np.testing.assert_array_equal([int(dataset[i][PHASE_KEY]) for i in range(len(dataset))],
-                                  np.concatenate([phases[e] for e in kept]))
+    np.testing.assert_array_equal(
+        [int(dataset[i][PHASE_KEY]) for i in range(len(dataset))], np.concatenate([phases[e] for e in kept])
+    )
     settings = json.loads((out / "phasecure" / "curation.json").read_text())
     assert settings["kept_episodes"] == kept and settings["phase_feature"] == PHASE_KEY
     with pytest.raises(Exception, match="outside 0..3"):
-        write_curated_dataset(without_phases, _result(kept, 10), tmp_path / "bad",
-                              phase_labels={e: p + 4 for e, p in phases.items()})
+        write_curated_dataset(
+            without_phases, _result(kept, 10), tmp_path / "bad", phase_labels={e: p + 4 for e, p in phases.items()}
+        )
 
 
 def test_write_curated_dataset_equals_delete_episodes(multi_task_files, tmp_path):
@@ -394,8 +440,9 @@ def test_write_curated_dataset_cuts_videos_with_delete_episodes(tmp_path):
     out = write_curated_dataset(source, _result(kept, 4), tmp_path / "curated", phase_labels=phases)
     dataset = LeRobotDataset("local/curated", root=out)
     assert dataset.meta.total_episodes == 3
-    np.testing.assert_array_equal([int(dataset[i][PHASE_KEY]) for i in range(len(dataset))],
-                                  np.concatenate([phases[e] for e in kept]))
+    np.testing.assert_array_equal(
+        [int(dataset[i][PHASE_KEY]) for i in range(len(dataset))], np.concatenate([phases[e] for e in kept])
+    )
     assert dataset[len(dataset) - 1]["observation.images.cam"].shape == (3, 64, 64)
     assert not list(tmp_path.glob(".curated.tmp-*"))
 
@@ -492,8 +539,9 @@ def test_stats_functions_from_lerobots_source_equal_the_module(tmp_path):
     loaded = _load_stats_from_source(Path(compute_stats.__file__))
     rng = np.random.default_rng(3)
     features = {"s": {"dtype": "float32", "shape": (3,)}, "p": {"dtype": "int64", "shape": (1,)}}
-    episodes = [{"s": rng.normal(size=(n, 3)).astype(np.float32), "p": rng.integers(0, 4, (n, 1))}
-                for n in (40, 75, 120)]
+    episodes = [
+        {"s": rng.normal(size=(n, 3)).astype(np.float32), "p": rng.integers(0, 4, (n, 1))} for n in (40, 75, 120)
+    ]
     ours = [loaded["compute_episode_stats"](e, features) for e in episodes]
     theirs = [compute_stats.compute_episode_stats(e, features) for e in episodes]
     for a, b in zip([*ours, loaded["aggregate_stats"](ours)], [*theirs, compute_stats.aggregate_stats(theirs)]):
@@ -522,9 +570,11 @@ print("torch" in sys.modules, any(m.startswith("lerobot.datasets") for m in sys.
     assert out.split() == ["False", "False"]
     lengths = pq.read_table(without_phases / "meta" / "episodes").column("length").to_numpy()
     phases = {e: np.arange(lengths[e]) * 4 // lengths[e] for e in (0, 3, 4)}
-    write_episode_subset(without_phases, [0, 3, 4], tmp_path / "in_process",
-                         extra_features={PHASE_KEY: (phases, dict(PHASE_FEATURE))})
+    write_episode_subset(
+        without_phases, [0, 3, 4], tmp_path / "in_process", extra_features={PHASE_KEY: (phases, dict(PHASE_FEATURE))}
+    )
     for part in ("meta/stats.json", "meta/info.json"):
         assert (tmp_path / "out" / part).read_text() == (tmp_path / "in_process" / part).read_text()
     assert pq.read_table(tmp_path / "out" / "meta" / "episodes").equals(
-        pq.read_table(tmp_path / "in_process" / "meta" / "episodes"))
+        pq.read_table(tmp_path / "in_process" / "meta" / "episodes")
+    )

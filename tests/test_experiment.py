@@ -27,17 +27,36 @@ def smoke(tmp_path_factory):
     return cfg, base, summary, time.perf_counter() - t0
 
 
-def cells_dir(base, cfg):
-    return base / "results" / cfg.name / "cells" / cfg.tasks[0]
+def cells_dir(base, cfg, results=None):
+    return (results or base / "results") / cfg.name / "cells" / cfg.tasks[0]
+
+
+@pytest.fixture
+def own_copy(smoke, tmp_path):
+    """The smoke run's results copied for a test that changes them: no test depends on
+    what another test removed or rewrote."""
+    import shutil
+
+    cfg, base, _, _ = smoke
+    shutil.copytree(base / "results", tmp_path / "results")
+    return cfg, base, tmp_path / "results"
 
 
 def test_every_cell_and_table_is_written(smoke):
     cfg, base, summary, _ = smoke
     results = base / "results" / cfg.name
     labels = sorted(p.stem for p in cells_dir(base, cfg).glob("*.json"))
-    assert labels == sorted(["oracle__s42", "global__s42", "uniform__s42", "phase_gated__s42",
-                             "phase_gated_threshold__s42", "contaminated__s42"]
-                            + [f"sweep__{p}__gripper_timing__s42" for p in ("PREGRASP", "DESCEND", "LIFT", "TRANSPORT")])
+    assert labels == sorted(
+        [
+            "oracle__s42",
+            "global__s42",
+            "uniform__s42",
+            "phase_gated__s42",
+            "phase_gated_threshold__s42",
+            "contaminated__s42",
+        ]
+        + [f"sweep__{p}__gripper_timing__s42" for p in ("PREGRASP", "DESCEND", "LIFT", "TRANSPORT")]
+    )
     for table in ("main", "main_bootstrap", "per_seed", "paired", "defective_kept", "selection", "sweep", "threshold"):
         assert (results / f"{table}.md").is_file() and (results / f"{table}.csv").is_file(), table
     main = pd.read_csv(results / "main.csv")
@@ -50,9 +69,21 @@ def test_detection_table_matches_the_cells_rankings(smoke):
     cfg, base, _, _ = smoke
     results = base / "results" / cfg.name
     detection = pd.read_csv(results / "detection.csv").set_index("strategy")
-    assert list(detection.index) == ["global:gripper_timing", "uniform", "sweep_free", "sweep_free_global",
-                                     "phase_gated", "phase_gated_threshold", "worst_phase", "weighted",
-                                     "sweep_free", "sweep_free", "label_best", "label_best", "label_best"]
+    assert list(detection.index) == [
+        "global:gripper_timing",
+        "uniform",
+        "sweep_free",
+        "sweep_free_global",
+        "phase_gated",
+        "phase_gated_threshold",
+        "worst_phase",
+        "weighted",
+        "sweep_free",
+        "sweep_free",
+        "label_best",
+        "label_best",
+        "label_best",
+    ]
     assert detection.loc["label_best", "aggregate"].tolist() == ["mean", "worst_phase", "weighted"]
     # The same curate call as the cells: the uniform cell's ranking gives the same AUROC.
     uniform = json.loads((cells_dir(base, cfg) / "uniform__s42.json").read_text())
@@ -87,19 +118,24 @@ def test_selection_file_is_read_by_curate_as_is(smoke):
     assert result.kept_episodes == gated["kept_episodes"]
 
 
-def test_a_rerun_skips_finished_cells_and_a_change_reruns_only_what_it_touches(smoke):
-    cfg, base, _, first_wall = smoke
-    files = {p.name: p.stat().st_mtime_ns for p in cells_dir(base, cfg).glob("*.json")}
+def test_a_rerun_skips_finished_cells_and_a_change_reruns_only_what_it_touches(own_copy, smoke):
+    import copy
+
+    cfg, base, results = own_copy
+    first_wall = smoke[3]
+    cells = cells_dir(base, cfg, results)
+    files = {p.name: p.stat().st_mtime_ns for p in cells.glob("*.json")}
     t0 = time.perf_counter()
-    run_experiment(cfg, base / "results", workers=2, work_dir=base / "work", progress=False)
-    assert {p.name: p.stat().st_mtime_ns for p in cells_dir(base, cfg).glob("*.json")} == files
+    run_experiment(cfg, results, workers=2, work_dir=base / "work", progress=False)
+    assert {p.name: p.stat().st_mtime_ns for p in cells.glob("*.json")} == files
     assert time.perf_counter() - t0 < first_wall / 3
 
-    cfg.global_metric.metric = "gripper_timing"
-    run_experiment(cfg, base / "results", workers=2, work_dir=base / "work", progress=False)
-    changed = {p.name for p in cells_dir(base, cfg).glob("*.json") if p.stat().st_mtime_ns != files[p.name]}
+    changed_cfg = copy.deepcopy(cfg)  # the shared configuration stays as the smoke run made it
+    changed_cfg.global_metric.metric = "gripper_timing"
+    run_experiment(changed_cfg, results, workers=2, work_dir=base / "work", progress=False)
+    changed = {p.name for p in cells.glob("*.json") if p.stat().st_mtime_ns != files[p.name]}
     assert changed == {"global__s42.json"}
-    assert json.loads((cells_dir(base, cfg) / "global__s42.json").read_text())["curation"]["metric"] == "gripper_timing"
+    assert json.loads((cells / "global__s42.json").read_text())["curation"]["metric"] == "gripper_timing"
 
 
 def test_results_notebook_draws_the_tables(smoke):
@@ -111,25 +147,30 @@ def test_results_notebook_draws_the_tables(smoke):
     nb = nbformat.read(notebook, as_version=4)
     os.environ["PHASECURE_RESULTS"] = str(base / "results" / cfg.name)
     try:
-        NotebookClient(nb, timeout=300, kernel_name="python3",
-                       resources={"metadata": {"path": str(notebook.parent)}}).execute()
+        NotebookClient(
+            nb, timeout=300, kernel_name="python3", resources={"metadata": {"path": str(notebook.parent)}}
+        ).execute()
     finally:
         del os.environ["PHASECURE_RESULTS"]
     outputs = "".join(o.get("text", "") for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", []))
     assert f"{cfg.name}: 10 cells" in outputs
-    tables = "".join(o.get("data", {}).get("text/plain", "") for c in nb.cells if c.cell_type == "code"
-                     for o in c.get("outputs", []))
+    tables = "".join(
+        o.get("data", {}).get("text/plain", "") for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", [])
+    )
     assert "mean_a_minus_b" in tables and "phase_gated" in tables  # the paired differences were drawn
-    assert any(o.get("output_type") == "display_data" and "image/png" in o.get("data", {})
-               for c in nb.cells for o in c.get("outputs", []))
+    assert any(
+        o.get("output_type") == "display_data" and "image/png" in o.get("data", {})
+        for c in nb.cells
+        for o in c.get("outputs", [])
+    )
 
 
-def test_ray_executor_runs_a_cell_on_a_local_ray_instance(smoke):
-    cfg, base, _, _ = smoke
-    target = cells_dir(base, cfg) / "oracle__s42.json"
+def test_ray_executor_runs_a_cell_on_a_local_ray_instance(own_copy):
+    cfg, base, results = own_copy
+    target = cells_dir(base, cfg, results) / "oracle__s42.json"
     before = json.loads(target.read_text())
     target.unlink()
-    run_experiment(cfg, base / "results", workers=1, executor="ray", work_dir=base / "work", progress=False)
+    run_experiment(cfg, results, workers=1, executor="ray", work_dir=base / "work", progress=False)
     after = json.loads(target.read_text())
     assert after["key"] == before["key"] and after["kept_episodes"] == before["kept_episodes"]
     import ray
@@ -145,30 +186,31 @@ def test_a_part_of_the_run_reuses_the_whole_runs_cells(smoke):
     oracle = cells_dir(base, cfg) / "oracle__s42.json"
     before = oracle.stat().st_mtime_ns
     t0 = time.perf_counter()
-    summary = run_experiment(cfg, base / "results", workers=1, work_dir=base / "work", progress=False,
-                             only_conditions=["oracle"])
+    summary = run_experiment(
+        cfg, base / "results", workers=1, work_dir=base / "work", progress=False, only_conditions=["oracle"]
+    )
     assert time.perf_counter() - t0 < 30, "the part re-ran a finished cell"
     assert oracle.stat().st_mtime_ns == before
     assert summary["timing"]["cells"] == 10  # the tables still hold every finished cell
 
 
-def test_tables_only_rebuilds_tables_from_finished_cells(smoke):
+def test_tables_only_rebuilds_tables_from_finished_cells(own_copy):
     from lerobot_phasecure.experiments.runner import collect_results
 
-    cfg, base, _, _ = smoke
-    results = base / "results" / cfg.name
+    cfg, base, root = own_copy
+    results = root / cfg.name
     (results / "main.md").unlink()
-    (cells_dir(base, cfg) / "uniform__s42.json").unlink()  # an unfinished cell
-    summary = collect_results(cfg, base / "results")
+    (cells_dir(base, cfg, root) / "uniform__s42.json").unlink()  # an unfinished cell
+    summary = collect_results(cfg, root)
     assert summary["timing"]["cells"] == 9
     assert "uniform" not in pd.read_csv(results / "main.csv")["condition"].tolist()
 
 
-def test_a_cell_doing_another_cells_work_is_not_run_again(smoke):
+def test_a_cell_doing_another_cells_work_is_not_run_again(own_copy):
     import dataclasses
 
-    cfg, base, _, _ = smoke
-    cells = cells_dir(base, cfg)
+    cfg, base, results = own_copy
+    cells = cells_dir(base, cfg, results)
     original = json.loads((cells / "global__s42.json").read_text())
     metric = original["curation"]["metric"]
     both = dataclasses.replace(cfg, conditions=[*cfg.conditions, "global_candidates"], candidates=[metric])
@@ -177,8 +219,9 @@ def test_a_cell_doing_another_cells_work_is_not_run_again(smoke):
     # Finished under one name: written for the other without running anything.
     before = (cells / "global__s42.json").stat().st_mtime_ns
     t0 = time.perf_counter()
-    run_experiment(both, base / "results", workers=1, work_dir=base / "work", progress=False,
-                   only_conditions=["global_candidates"])
+    run_experiment(
+        both, results, workers=1, work_dir=base / "work", progress=False, only_conditions=["global_candidates"]
+    )
     assert time.perf_counter() - t0 < 30, "the twin cell was trained and evaluated again"
     twin = json.loads(twin_path.read_text())
     assert (cells / "global__s42.json").stat().st_mtime_ns == before
@@ -189,8 +232,14 @@ def test_a_cell_doing_another_cells_work_is_not_run_again(smoke):
     # Neither finished: one run, both written.
     (cells / "global__s42.json").unlink()
     twin_path.unlink()
-    run_experiment(both, base / "results", workers=1, work_dir=base / "work", progress=False,
-                   only_conditions=["global", "global_candidates"])
+    run_experiment(
+        both,
+        results,
+        workers=1,
+        work_dir=base / "work",
+        progress=False,
+        only_conditions=["global", "global_candidates"],
+    )
     first, second = (json.loads(p.read_text()) for p in (cells / "global__s42.json", twin_path))
     # At most one of them trained (both may reuse a finished cell that kept the same set).
     assert second["same_work_as"] in ("global", first.get("same_work_as"))
@@ -282,12 +331,14 @@ def test_a_run_on_another_stack_reuses_no_cell(smoke, tmp_path):
 
     cell = condition_cells(cfg, cfg.tasks[0], dependent=False)[0]
     assert load_result(cell_path(copy / cfg.name, cell), cell_key(cell_payload(cell, cfg, None))) is None
-    with pytest.raises(StackMismatchError, match=r"cells on \[lerobot 0\.6\.1, torch 2\.11\.0.*this run is on \[lerobot "):
+    with pytest.raises(
+        StackMismatchError, match=r"cells on \[lerobot 0\.6\.1, torch 2\.11\.0.*this run is on \[lerobot "
+    ):
         run_experiment(cfg, copy, workers=1, work_dir=base / "work", progress=False)
     assert {p: p.read_bytes() for p in files} == files  # nothing was touched
 
     summary = collect_results(cfg, copy)
-    assert summary["timing"]["cells"] >= 9 and summary["cell_stack"] == old  # (an earlier test removed one)
+    assert summary["timing"]["cells"] == 10 and summary["cell_stack"] == old
     assert "Cells ran on: lerobot 0.6.1, torch 2.11.0" in (copy / cfg.name / "README.md").read_text()
 
     # Cells from before stack keys (the committed results) are a stack of their own.

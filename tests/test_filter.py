@@ -16,15 +16,31 @@ from lerobot_phasecure import Selection, curate
 from lerobot_phasecure.integration.filter import FilterError, kept_episode_stats
 
 LEROBOT_TRAIN = str(Path(sys.executable).parent / "lerobot-train")
-SELECTION = {"PREGRASP": "isolation_forest", "DESCEND": "knn_distance", "LIFT": "gripper_timing",
-             "TRANSPORT": "smoothness"}
+SELECTION = {
+    "PREGRASP": "isolation_forest",
+    "DESCEND": "knn_distance",
+    "LIFT": "gripper_timing",
+    "TRANSPORT": "smoothness",
+}
 
 
 def train(dataset, out, *args, check=True):
     env = {**os.environ, "HF_HUB_OFFLINE": "1", "CUDA_VISIBLE_DEVICES": ""}
-    cmd = [LEROBOT_TRAIN, "--dataset.repo_id=local/pick_place", f"--dataset.root={dataset}",
-           "--policy.type=phase_mlp", "--policy.device=cpu", "--policy.push_to_hub=false", "--steps=2",
-           "--batch_size=8", "--num_workers=0", "--trackio.enable=false", "--save_freq=2", f"--output_dir={out}", *args]
+    cmd = [
+        LEROBOT_TRAIN,
+        "--dataset.repo_id=local/pick_place",
+        f"--dataset.root={dataset}",
+        "--policy.type=phase_mlp",
+        "--policy.device=cpu",
+        "--policy.push_to_hub=false",
+        "--steps=2",
+        "--batch_size=8",
+        "--num_workers=0",
+        "--trackio.enable=false",
+        "--save_freq=2",
+        f"--output_dir={out}",
+        *args,
+    ]
     proc = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=600)
     if check and proc.returncode != 0:
         raise AssertionError(f"lerobot-train failed:\n{proc.stdout[-3000:]}\n{proc.stderr[-5000:]}")
@@ -48,8 +64,13 @@ def assert_stats_over(stats: dict, dataset: Path, episodes: list[int]):
 @pytest.mark.slow  # a lerobot-train subprocess
 def test_uniform_filter_trains_on_the_clean_episodes_with_their_statistics(contaminated_dataset, tmp_path):
     out = tmp_path / "uniform"
-    train(contaminated_dataset, out, "--dataset.filter=uniform", "--dataset.filter_metric=gripper_timing",
-          "--dataset.filter_keep=0.25")
+    train(
+        contaminated_dataset,
+        out,
+        "--dataset.filter=uniform",
+        "--dataset.filter_metric=gripper_timing",
+        "--dataset.filter_keep=0.25",
+    )
     config, stats = trained_on(out)
     clean = clean_indices(contaminated_dataset)
     assert config["episodes"] == config["filter_kept_episodes"] == clean
@@ -72,15 +93,25 @@ def test_no_filter_is_stock_lerobot(contaminated_dataset, tmp_path):
 @pytest.mark.slow  # a lerobot-train subprocess
 def test_phase_gated_reads_the_sweep_selection_and_ranks_only_given_episodes(contaminated_dataset, tmp_path):
     selection = tmp_path / "selection.json"
-    Selection(phase_metrics=SELECTION, phase_success={p: 0.9 for p in SELECTION}, uniform_metric="gripper_timing",
-              threshold=0.6).save(selection)
+    Selection(
+        phase_metrics=SELECTION,
+        phase_success={p: 0.9 for p in SELECTION},
+        uniform_metric="gripper_timing",
+        threshold=0.6,
+    ).save(selection)
     subset = list(range(0, 24, 2))
     excluded = [4, 10, 11]  # LeRobot 0.7's --dataset.exclude_episodes, applied before ranking (11 is not in subset)
     ranked = [e for e in subset if e not in excluded]
     out = tmp_path / "gated"
-    train(contaminated_dataset, out, "--dataset.filter=phase_gated", f"--dataset.filter_phase_metrics={selection}",
-          "--dataset.filter_keep=0.5", f"--dataset.episodes={json.dumps(subset)}",
-          f"--dataset.exclude_episodes={json.dumps(excluded)}")
+    train(
+        contaminated_dataset,
+        out,
+        "--dataset.filter=phase_gated",
+        f"--dataset.filter_phase_metrics={selection}",
+        "--dataset.filter_keep=0.5",
+        f"--dataset.episodes={json.dumps(subset)}",
+        f"--dataset.exclude_episodes={json.dumps(excluded)}",
+    )
     config, stats = trained_on(out)
     expected = curate(contaminated_dataset, "phase_gated", selection=selection, keep_fraction=0.5, episodes=ranked)
     assert config["filter_source_episodes"] == ranked and config["exclude_episodes"] == excluded
@@ -117,7 +148,10 @@ def test_bad_filter_options_stop_before_training(contaminated_dataset, tmp_path)
 @pytest.mark.parametrize(
     "options, message",
     [
-        ({"filter": "sharpest"}, "Unknown --dataset.filter='sharpest'. Filters are: none, global, uniform, phase_gated"),
+        (
+            {"filter": "sharpest"},
+            "Unknown --dataset.filter='sharpest'. Filters are: none, global, uniform, phase_gated",
+        ),
         ({"filter": "uniform", "filter_metric": "magic"}, "Unknown metric 'magic'"),
         ({"filter": "phase_gated", "filter_phase_metrics": "/no/such/selection.json"}, "does not exist"),
         ({"filter": "global", "filter_metric": "smoothness", "filter_keep": 0.01}, "keeps no episode"),
@@ -137,22 +171,31 @@ def test_gripper_channel_and_truncate_reach_curate(so101_dataset):
     from lerobot_phasecure.integration import filter as dataset_filter
 
     dataset_filter.install()
-    options = {"filter": "uniform", "filter_metric": "gripper_timing", "filter_phase_key": None,
-               "filter_gripper_channel": "gripper.pos", "filter_truncate": 60}
+    options = {
+        "filter": "uniform",
+        "filter_metric": "gripper_timing",
+        "filter_phase_key": None,
+        "filter_gripper_channel": "gripper.pos",
+        "filter_truncate": 60,
+    }
     cfg = dataset_filter.FilteredDatasetConfig(repo_id="someone/so101_pick", root=str(so101_dataset), **options)
-    expected = curate(so101_dataset, "uniform", metric="gripper_timing", phase_key=None, gripper_channel="gripper.pos",
-                      truncate=60)
+    expected = curate(
+        so101_dataset, "uniform", metric="gripper_timing", phase_key=None, gripper_channel="gripper.pos", truncate=60
+    )
     assert cfg.episodes == cfg.filter_kept_episodes == expected.kept_episodes
     assert expected.settings["truncate"] == 60
-    by_index = dataset_filter.FilteredDatasetConfig(repo_id="someone/so101_pick", root=str(so101_dataset),
-                                                    **{**options, "filter_gripper_channel": "5"})
+    by_index = dataset_filter.FilteredDatasetConfig(
+        repo_id="someone/so101_pick", root=str(so101_dataset), **{**options, "filter_gripper_channel": "5"}
+    )
     assert by_index.episodes == cfg.episodes  # gripper.pos is state channel 5
     with pytest.raises(FilterError, match="gripper_channel='wrist' is neither a state nor an action channel"):
-        dataset_filter.FilteredDatasetConfig(repo_id="someone/so101_pick", root=str(so101_dataset),
-                                             **{**options, "filter_gripper_channel": "wrist"})
+        dataset_filter.FilteredDatasetConfig(
+            repo_id="someone/so101_pick", root=str(so101_dataset), **{**options, "filter_gripper_channel": "wrist"}
+        )
     with pytest.raises(FilterError, match="truncate"):
-        dataset_filter.FilteredDatasetConfig(repo_id="someone/so101_pick", root=str(so101_dataset),
-                                             **{**options, "filter_truncate": 100_000})
+        dataset_filter.FilteredDatasetConfig(
+            repo_id="someone/so101_pick", root=str(so101_dataset), **{**options, "filter_truncate": 100_000}
+        )
 
 
 def test_exclude_episodes_are_not_ranked(contaminated_dataset):
@@ -160,15 +203,25 @@ def test_exclude_episodes_are_not_ranked(contaminated_dataset):
 
     dataset_filter.install()
     clean = clean_indices(contaminated_dataset)
-    cfg = dataset_filter.FilteredDatasetConfig(repo_id="local/pick_place", root=str(contaminated_dataset),
-                                               filter="uniform", filter_metric="gripper_timing", filter_keep=0.25,
-                                               exclude_episodes=clean[:2])
+    cfg = dataset_filter.FilteredDatasetConfig(
+        repo_id="local/pick_place",
+        root=str(contaminated_dataset),
+        filter="uniform",
+        filter_metric="gripper_timing",
+        filter_keep=0.25,
+        exclude_episodes=clean[:2],
+    )
     assert cfg.filter_source_episodes == [e for e in range(24) if e not in clean[:2]]
     assert not set(cfg.episodes) & set(clean[:2]) and len(cfg.episodes) == 5  # 25% of 22
     with pytest.raises(FilterError, match="leave no episode"):
-        dataset_filter.FilteredDatasetConfig(repo_id="local/pick_place", root=str(contaminated_dataset),
-                                             filter="uniform", filter_metric="gripper_timing", episodes=[1, 2],
-                                             exclude_episodes=[1, 2])
+        dataset_filter.FilteredDatasetConfig(
+            repo_id="local/pick_place",
+            root=str(contaminated_dataset),
+            filter="uniform",
+            filter_metric="gripper_timing",
+            episodes=[1, 2],
+            exclude_episodes=[1, 2],
+        )
 
 
 def test_supported_lerobot_range_matches_the_package_pins():
@@ -177,8 +230,9 @@ def test_supported_lerobot_range_matches_the_package_pins():
     from lerobot_phasecure.integration.filter import SUPPORTED_LEROBOT, unsupported_lerobot_message
 
     project = tomllib.loads((Path(__file__).resolve().parents[1] / "pyproject.toml").read_text())["project"]
-    pins = [d for d in project["dependencies"] + project["optional-dependencies"]["training"]
-            if d.startswith("lerobot[")]
+    pins = [
+        d for d in project["dependencies"] + project["optional-dependencies"]["training"] if d.startswith("lerobot[")
+    ]
     assert len(pins) == 2 and all(d.split("]", 1)[1] == SUPPORTED_LEROBOT for d in pins), pins
     from importlib.metadata import version
 
@@ -200,8 +254,11 @@ def test_lerobot_0_6_stops_with_the_reason(monkeypatch):
     monkeypatch.setattr(dataset_filter, "_installed", False)
     with pytest.raises(RuntimeError, match=r"supports LeRobot 0\.7\.x .*found 0\.6\.1.*pip install"):
         dataset_filter.install()
-    for argv in (["lerobot-train", "--dataset.filter=uniform"], ["lerobot-train", "--policy.type", "phase_mlp"],
-                 ["lerobot-eval", "--env.type=phasecure_libero"]):
+    for argv in (
+        ["lerobot-train", "--dataset.filter=uniform"],
+        ["lerobot-train", "--policy.type", "phase_mlp"],
+        ["lerobot-eval", "--env.type=phasecure_libero"],
+    ):
         monkeypatch.setattr(sys, "argv", argv)
         with pytest.raises(SystemExit, match="found 0.6.1"):
             plugin.register()

@@ -42,9 +42,12 @@ def installed_plugin(tmp_path, monkeypatch):
     site = tmp_path / "site"
     (site / "my_metrics-0.1.dist-info").mkdir(parents=True)
     (site / "my_metrics.py").write_text(PLUGIN)
-    (site / "my_metrics-0.1.dist-info" / "METADATA").write_text("Metadata-Version: 2.1\nName: my-metrics\nVersion: 0.1\n")
+    (site / "my_metrics-0.1.dist-info" / "METADATA").write_text(
+        "Metadata-Version: 2.1\nName: my-metrics\nVersion: 0.1\n"
+    )
     (site / "my_metrics-0.1.dist-info" / "entry_points.txt").write_text(
-        "[lerobot_phasecure.metrics]\nstillness = my_metrics:Stillness\n")
+        "[lerobot_phasecure.metrics]\nstillness = my_metrics:Stillness\n"
+    )
     monkeypatch.syspath_prepend(str(site))
     monkeypatch.setattr(metrics, "METRICS", dict(metrics.METRICS))
     monkeypatch.setattr(metrics, "_entry_points_loaded", False)
@@ -71,14 +74,19 @@ def test_register_metric_makes_a_metric_usable_by_name(contaminated_dataset, mon
         register_metric(object)
 
 
-def test_an_installed_metric_is_found_by_curate_and_the_command_line(installed_plugin, contaminated_dataset,
-                                                                      tmp_path):
+def test_an_installed_metric_is_found_by_curate_and_the_command_line(installed_plugin, contaminated_dataset, tmp_path):
     assert "stillness" in metrics.metric_names()
     result = curate(contaminated_dataset, "uniform", metric="stillness")
     assert np.isfinite(result.scores["score.LIFT.stillness"]).all()
     out = tmp_path / "scores"
-    phasecure("score", f"--dataset.root={contaminated_dataset}", f"--output={out}", "--curation.strategy=global",
-              "--curation.metric=stillness", env=python_path(installed_plugin))
+    phasecure(
+        "score",
+        f"--dataset.root={contaminated_dataset}",
+        f"--output={out}",
+        "--curation.strategy=global",
+        "--curation.metric=stillness",
+        env=python_path(installed_plugin),
+    )
     table = pd.read_parquet(out.with_suffix(".parquet"))
     assert "score.trajectory.stillness" in table and "score.LIFT.stillness" in table  # score_all sees it too
 
@@ -86,9 +94,16 @@ def test_an_installed_metric_is_found_by_curate_and_the_command_line(installed_p
 @pytest.mark.slow
 def test_an_installed_metric_drives_the_lerobot_train_filter(installed_plugin, contaminated_dataset, tmp_path):
     out = tmp_path / "train"
-    lerobot_train("--policy.type=phase_mlp", "--dataset.repo_id=local/pick_place", f"--dataset.root={contaminated_dataset}",
-                  "--dataset.filter=global", "--dataset.filter_metric=stillness", "--dataset.filter_keep=0.5",
-                  f"--output_dir={out}", env=python_path(installed_plugin))
+    lerobot_train(
+        "--policy.type=phase_mlp",
+        "--dataset.repo_id=local/pick_place",
+        f"--dataset.root={contaminated_dataset}",
+        "--dataset.filter=global",
+        "--dataset.filter_metric=stillness",
+        "--dataset.filter_keep=0.5",
+        f"--output_dir={out}",
+        env=python_path(installed_plugin),
+    )
     config = json.loads((out / "checkpoints" / "last" / "pretrained_model" / "train_config.json").read_text())
     expected = curate(contaminated_dataset, "global", metric="stillness", keep_fraction=0.5).kept_episodes
     assert config["dataset"]["filter_kept_episodes"] == expected

@@ -91,12 +91,21 @@ def test_every_metric_scores_a_batch_deterministically_with_nan_for_empty_segmen
     assert np.isfinite(first[1:]).all()
 
 
-def test_chunked_scoring_equals_one_batch(batch):
-    from lerobot_phasecure.engine.curation import score_segments
+def test_chunked_scoring_equals_one_batch(batch, monkeypatch):
+    from lerobot_phasecure.engine import curation
 
     requests = [(p, m) for p in (None, Phase.LIFT) for m in METRIC_NAMES]
-    whole = score_segments(batch, requests, chunk_size=10_000)
-    chunked = score_segments(batch, requests, chunk_size=7)
+    built = []
+    make_segments = curation.make_segments
+    monkeypatch.setattr(
+        curation, "make_segments", lambda b, p, rows, **kw: built.append(rows) or make_segments(b, p, rows, **kw)
+    )
+    curation._SCORE_CACHE.pop(batch, None)  # score afresh, not from an earlier test's cache
+    whole = curation.score_segments(batch, requests, chunk_size=10_000)
+    assert len(built) == 2  # one chunk per segment
+    curation._SCORE_CACHE.pop(batch, None)
+    chunked = curation.score_segments(batch, requests, chunk_size=7)
+    assert len(built) - 2 == 2 * -(-batch.num_episodes // 7)  # really in chunks of 7
     for key in requests:
         np.testing.assert_allclose(whole[key], chunked[key], err_msg=str(key))
 

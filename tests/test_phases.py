@@ -61,7 +61,9 @@ def test_gripper_segmentation_finds_grasp_and_release_through_chatter():
         assert b[Phase.TRANSPORT, 0] <= 90
 
 
-def _rest_closed(approach, grasp, release, rest, n, *, rest_level=3.0, open_level=35.0, hold=10.5, release_level=27.0, rng=None):
+def _rest_closed(
+    approach, grasp, release, rest, n, *, rest_level=3.0, open_level=35.0, hold=10.5, release_level=27.0, rng=None
+):
     """An SO-101-style gripper: rests closed, opens to approach, closes on the object and
     holds well above its rest reading, opens less wide to release, returns to rest."""
     rng = rng or np.random.default_rng(0)
@@ -100,13 +102,21 @@ def test_gripper_where_larger_means_closed_is_detected():
 
 
 def test_episodes_whose_phases_cannot_be_found_say_why_and_do_not_stop_the_others():
-    g = [_gripper(40, 90, 100), np.full(100, 30.0), _gripper(30, 100, 100),
-         _rest_closed(20, 60, 100, 100, 100)[:100], _gripper(35, 80, 100)]
+    g = [
+        _gripper(40, 90, 100),
+        np.full(100, 30.0),
+        _gripper(30, 100, 100),
+        _rest_closed(20, 60, 100, 100, 100)[:100],
+        _gripper(35, 80, 100),
+    ]
     g[3][60:] = 3.0  # opens to approach, then back to rest with nothing: never re-opens
     found = segment_gripper(g)
     assert found.reason.tolist() == [
-        "", "the gripper never moves", "the gripper never re-opens after closing",
-        "the gripper never re-opens after closing", "",
+        "",
+        "the gripper never moves",
+        "the gripper never re-opens after closing",
+        "the gripper never re-opens after closing",
+        "",
     ]
     assert (found.bounds[~found.segmented] == 0).all()
     assert found.grasp[2] == 30 and found.release[2] == -1

@@ -32,7 +32,12 @@ def make_stats() -> dict:
     return {
         "observation.state": {"mean": np.full(STATE_DIM, 1.0), "std": np.full(STATE_DIM, 2.0)},
         # Present in a dataset's stats.json; must not be applied.
-        "observation.phase": {"mean": np.array([1.5]), "std": np.array([1.1]), "min": np.array([0.0]), "max": np.array([3.0])},
+        "observation.phase": {
+            "mean": np.array([1.5]),
+            "std": np.array([1.1]),
+            "min": np.array([0.0]),
+            "max": np.array([3.0]),
+        },
         "action": {"min": np.full(ACTION_DIM, -0.5), "max": np.full(ACTION_DIM, 1.5)},
     }
 
@@ -50,7 +55,9 @@ def test_architecture_is_the_papers():
     policy = PhaseMLPPolicy(config, dataset_stats={}, dataset_meta=None)  # make_policy's kwargs
     linears = [m for m in policy.mlp if isinstance(m, torch.nn.Linear)]
     assert [(m.in_features, m.out_features) for m in linears] == [
-        (STATE_DIM + NUM_PHASES, 256), (256, 256), (256, ACTION_DIM)
+        (STATE_DIM + NUM_PHASES, 256),
+        (256, 256),
+        (256, ACTION_DIM),
     ]
     assert isinstance(policy.mlp[-1], torch.nn.Tanh)
     optimizer = config.get_optimizer_preset()

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-from test_policy_data import make_synthetic_dataset
+from helpers import make_synthetic_dataset
 
 from lerobot_phasecure.policies.phase_mlp.training import load_frames, train_policy
 from lerobot_phasecure.testbed.checkpoint_policy import CheckpointPolicy
@@ -25,7 +25,11 @@ def test_act_on_testbed_observations_matches_batched_inference(checkpoint):
     actions = []
     for state, phase in zip(frames["observation.state"], frames["observation.phase"]):
         # The frame exactly as testbed.env.policy_observation builds it, plus the instruction.
-        obs = {"observation.state": state.astype(np.float32), "observation.phase": phase.astype(np.int64), "task": "pick"}
+        obs = {
+            "observation.state": state.astype(np.float32),
+            "observation.phase": phase.astype(np.int64),
+            "task": "pick",
+        }
         action = policy.act(obs)
         assert action.dtype == np.float32 and action.shape == (4,)
         actions.append(action)

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from test_policy_data import FEATURES, make_synthetic_dataset
+from helpers import FEATURES, make_synthetic_dataset
 
 from lerobot_phasecure.policies.phase_mlp.training import train_policy
 
@@ -47,8 +47,16 @@ def test_env_preprocessor_turns_the_phase_back_into_an_index():
 
     # Two sub-environments' gym observations, as TestbedGymEnv emits them, through LeRobot 0.7's
     # simulation layer (canonical keys, float32 non-image observations, then a batch of tensors).
-    frames = [canonical_observation({"agent_pos": np.zeros(14, np.float32), "phase": np.array([p], np.int64),
-                                     "pixels": np.zeros((96, 96, 3), np.uint8)}) for p in (1, 3)]
+    frames = [
+        canonical_observation(
+            {
+                "agent_pos": np.zeros(14, np.float32),
+                "phase": np.array([p], np.int64),
+                "pixels": np.zeros((96, 96, 3), np.uint8),
+            }
+        )
+        for p in (1, 3)
+    ]
     assert frames[0]["observation.phase"].dtype == np.float32
     batch = prepare_canonical_observation({k: np.stack([f[k] for f in frames]) for k in frames[0]})
     env_pre, _ = PhasecureLiberoEnvConfig().get_env_processors()

@@ -11,8 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from helpers import FEATURES, make_synthetic_dataset
 from safetensors.torch import load_file
-from test_policy_data import FEATURES, make_synthetic_dataset
 
 from lerobot_phasecure.policies.phase_mlp.modeling_phase_mlp import PhaseMLPPolicy
 from lerobot_phasecure.policies.phase_mlp.training import TrainingDataError, load_frames, train_policy
@@ -44,10 +44,19 @@ def test_lerobot_train_finds_and_trains_the_policy(dataset_root, tmp_path):
     """Stock lerobot-train, no plugin flag: discovery imports lerobot_policy_phasecure."""
     out = tmp_path / "run"
     cmd = [
-        str(VENV_BIN / "lerobot-train"), "--policy.type=phase_mlp", "--dataset.repo_id=local/synthetic",
-        f"--dataset.root={dataset_root}", "--policy.device=cpu", "--steps=20", "--batch_size=32",
-        "--trackio.enable=false", f"--output_dir={out}", "--policy.push_to_hub=false", "--num_workers=0",
-        "--save_freq=20", "--log_freq=10",
+        str(VENV_BIN / "lerobot-train"),
+        "--policy.type=phase_mlp",
+        "--dataset.repo_id=local/synthetic",
+        f"--dataset.root={dataset_root}",
+        "--policy.device=cpu",
+        "--steps=20",
+        "--batch_size=32",
+        "--trackio.enable=false",
+        f"--output_dir={out}",
+        "--policy.push_to_hub=false",
+        "--num_workers=0",
+        "--save_freq=20",
+        "--log_freq=10",
     ]
     result = subprocess.run(cmd, env=ENV, capture_output=True, text=True, timeout=240)
     assert result.returncode == 0, result.stderr[-3000:]
@@ -104,7 +113,9 @@ def test_statistics_come_from_the_kept_episodes(dataset_root, tmp_path):
     saved = load_file(path / "policy_preprocessor_step_3_normalizer_processor.safetensors")
     frames, episode_index = load_frames(dataset_root, ["observation.state", "action"], kept)
     assert set(np.unique(episode_index).tolist()) == set(kept)
-    np.testing.assert_allclose(saved["observation.state.mean"].numpy(), frames["observation.state"].mean(0), rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(
+        saved["observation.state.mean"].numpy(), frames["observation.state"].mean(0), rtol=1e-5, atol=1e-6
+    )
     np.testing.assert_allclose(saved["action.min"].numpy(), frames["action"].min(0), rtol=1e-6)
     everything, _ = load_frames(dataset_root, ["observation.state"])
     assert not np.allclose(saved["observation.state.mean"].numpy(), everything["observation.state"].mean(0))
@@ -137,8 +148,14 @@ def test_phasecure_train_cli(dataset_root, tmp_path):
     episodes_file = tmp_path / "kept.json"
     episodes_file.write_text(json.dumps({"kept_episodes": [0, 1, 2]}))
     cmd = [
-        str(VENV_BIN / "phasecure"), "train", f"--dataset_root={dataset_root}", f"--output_dir={tmp_path / 'cli'}",
-        f"--episodes_file={episodes_file}", "--epochs=2", "--batch_size=64", "--num_threads=1",
+        str(VENV_BIN / "phasecure"),
+        "train",
+        f"--dataset_root={dataset_root}",
+        f"--output_dir={tmp_path / 'cli'}",
+        f"--episodes_file={episodes_file}",
+        "--epochs=2",
+        "--batch_size=64",
+        "--num_threads=1",
     ]
     result = subprocess.run(cmd, env=ENV, capture_output=True, text=True, timeout=120)
     assert result.returncode == 0, result.stderr[-3000:]

@@ -56,8 +56,13 @@ def test_the_episode_that_never_grasps_ranks_last_and_is_dropped(fixture, reques
     never = int(np.flatnonzero(episodes.defect == "never_grasps")[0])
     before = digest(root)
     out = tmp_path / "scores"
-    proc = phasecure("score", f"--dataset.root={root}", f"--output={out}", "--curation.strategy=uniform",
-                     "--curation.metric=gripper_timing")
+    proc = phasecure(
+        "score",
+        f"--dataset.root={root}",
+        f"--output={out}",
+        "--curation.strategy=uniform",
+        "--curation.metric=gripper_timing",
+    )
     table = pd.read_parquet(out.with_suffix(".parquet"))
     row = table.set_index("episode_index").loc[never]
     assert row["unsegmented"] != "" and row["position"] == len(table) and not row["kept"]
@@ -73,8 +78,13 @@ def test_the_episode_that_never_grasps_ranks_last_and_is_dropped(fixture, reques
     assert "Gripper signal and the phases found" in html
 
     curated = tmp_path / "curated"
-    phasecure("curate", f"--dataset.root={root}", f"--output_root={curated}", "--curation.strategy=uniform",
-              "--curation.metric=gripper_timing")
+    phasecure(
+        "curate",
+        f"--dataset.root={root}",
+        f"--output_root={curated}",
+        "--curation.strategy=uniform",
+        "--curation.metric=gripper_timing",
+    )
     kept = json.loads((curated / "phasecure" / "curation.json").read_text())["kept_episodes"]
     assert never not in kept and len(kept) == int(0.75 * len(episodes.states))
     assert digest(root) == before
@@ -86,7 +96,9 @@ def test_bimanual_arm_uses_one_gripper_and_says_how_to_choose(bimanual_dataset, 
     assert batch.gripper_name == "state:left_gripper.pos"
     assert "left_gripper.pos, right_gripper.pos" in caplog.text and "--dataset.gripper_channel" in caplog.text
     assert batch.segmented.all()
-    result = curate(batch, "uniform", metric="gripper_timing", keep=len(episodes.states) - int(episodes.defective.sum()))
+    result = curate(
+        batch, "uniform", metric="gripper_timing", keep=len(episodes.states) - int(episodes.defective.sum())
+    )
     assert result.dropped_episodes == np.flatnonzero(episodes.defective).tolist()
     # The other gripper, chosen by name, never moves: no phases, and the error says what to do.
     right = load_episodes(root, gripper_channel="right_gripper.pos")
@@ -94,8 +106,13 @@ def test_bimanual_arm_uses_one_gripper_and_says_how_to_choose(bimanual_dataset, 
     with pytest.raises(DatasetError, match="--curation.strategy=global"):
         curate(right, "uniform", metric="gripper_timing")
     curated = tmp_path / "curated"
-    phasecure("curate", f"--dataset.root={root}", f"--output_root={curated}", "--curation.strategy=uniform",
-              "--curation.metric=gripper_timing")
+    phasecure(
+        "curate",
+        f"--dataset.root={root}",
+        f"--output_root={curated}",
+        "--curation.strategy=uniform",
+        "--curation.metric=gripper_timing",
+    )
 
 
 def test_dexterous_hands_without_a_gripper_curate_over_the_whole_trajectory(dexterous_dataset, tmp_path):
@@ -160,10 +177,15 @@ def test_select_chooses_metrics_from_four_good_and_four_bad(contaminated_dataset
 def test_select_takes_labels_from_a_success_flag_and_flips_a_metric_that_points_down(tmp_path):
     from lerobot_phasecure.engine.synthetic import make_episodes, write_dataset
 
-    episodes = make_episodes(16, num_defective=8, seed=21, joint_space=True, gripper_profile="rest_closed",
-                             transport_frames=(30, 50))
-    success = {"next.success": ({"dtype": "bool", "shape": (1,), "names": None},
-                                lambda e, t: np.array([not episodes.defective[e] and t == len(episodes.states[e]) - 1]))}
+    episodes = make_episodes(
+        16, num_defective=8, seed=21, joint_space=True, gripper_profile="rest_closed", transport_frames=(30, 50)
+    )
+    success = {
+        "next.success": (
+            {"dtype": "bool", "shape": (1,), "names": None},
+            lambda e, t: np.array([not episodes.defective[e] and t == len(episodes.states[e]) - 1]),
+        )
+    }
     root = write_dataset(episodes, tmp_path / "flagged", with_phase_labels=False, extra_features=success)
     out = tmp_path / "selection.json"
     phasecure("select", f"--dataset.root={root}", "--labels.feature=next.success", f"--output={out}")
@@ -186,8 +208,13 @@ def test_rest_closed_gripper_timing_sees_the_early_release(so101_rest_closed):
     # Closed is "nearer the held reading than the open one" when episodes start closed at
     # rest: the release to 25-30 is open, though far from the approach's 30-39.
     root, episodes = so101_rest_closed
-    result = curate(root, "global", metric="gripper_timing", phase="LIFT",
-                    keep=REST_CLOSED["num_episodes"] - REST_CLOSED["num_defective"] - REST_CLOSED["never_grasp"])
+    result = curate(
+        root,
+        "global",
+        metric="gripper_timing",
+        phase="LIFT",
+        keep=REST_CLOSED["num_episodes"] - REST_CLOSED["num_defective"] - REST_CLOSED["never_grasp"],
+    )
     assert result.dropped_episodes == np.flatnonzero(episodes.defective).tolist()
 
 

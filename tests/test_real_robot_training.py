@@ -23,10 +23,23 @@ def test_phase_mlp_trains_on_a_curated_so101_copy_with_its_phases_written(so101_
 
     root, episodes = so101_rest_closed
     curated = tmp_path / "curated"
-    proc = subprocess.run([sys.executable, "-m", "lerobot_phasecure.cli", "curate", f"--dataset.root={root}",
-                           f"--output_root={curated}", "--output_repo_id=someone/so101_curated",
-                           "--curation.strategy=uniform", "--curation.metric=gripper_timing"],
-                          capture_output=True, text=True, env=ENV, timeout=300)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "lerobot_phasecure.cli",
+            "curate",
+            f"--dataset.root={root}",
+            f"--output_root={curated}",
+            "--output_repo_id=someone/so101_curated",
+            "--curation.strategy=uniform",
+            "--curation.metric=gripper_timing",
+        ],
+        capture_output=True,
+        text=True,
+        env=ENV,
+        timeout=300,
+    )
     assert proc.returncode == 0, proc.stderr[-3000:]
     info = json.loads((curated / "meta" / "info.json").read_text())
     assert info["features"]["observation.phase"]["dtype"] == "int64"
@@ -44,27 +57,52 @@ def test_phase_mlp_trains_on_a_curated_so101_copy_with_its_phases_written(so101_
         assert phase.min() == 0 and phase.max() == 3 and (np.diff(phase) >= 0).all()
         assert int(np.argmax(phase == 2)) == batch.events[row[old], 0]
     out = tmp_path / "train"
-    lerobot_train("--policy.type=phase_mlp", "--dataset.repo_id=someone/so101_curated", f"--dataset.root={curated}",
-                  f"--output_dir={out}")
+    lerobot_train(
+        "--policy.type=phase_mlp",
+        "--dataset.repo_id=someone/so101_curated",
+        f"--dataset.root={curated}",
+        f"--output_dir={out}",
+    )
     assert (out / "checkpoints" / "last" / "pretrained_model" / "model.safetensors").is_file()
 
 
 def test_act_trains_through_the_filter_on_a_dataset_with_images(tmp_path):
-    episodes = make_episodes(6, num_defective=2, seed=31, joint_space=True, gripper_profile="rest_closed",
-                             pregrasp_frames=(20, 24), transport_frames=(24, 30))
+    episodes = make_episodes(
+        6,
+        num_defective=2,
+        seed=31,
+        joint_space=True,
+        gripper_profile="rest_closed",
+        pregrasp_frames=(20, 24),
+        transport_frames=(24, 30),
+    )
     rng = np.random.default_rng(0)
-    camera = {"observation.images.front": (
-        {"dtype": "image", "shape": (32, 32, 3), "names": ["height", "width", "channels"]},
-        lambda e, t: rng.integers(0, 255, (32, 32, 3), dtype=np.uint8),
-    )}
-    root = write_dataset(episodes, tmp_path / "with_camera", repo_id="someone/with_camera", with_phase_labels=False,
-                         extra_features=camera)
+    camera = {
+        "observation.images.front": (
+            {"dtype": "image", "shape": (32, 32, 3), "names": ["height", "width", "channels"]},
+            lambda e, t: rng.integers(0, 255, (32, 32, 3), dtype=np.uint8),
+        )
+    }
+    root = write_dataset(
+        episodes,
+        tmp_path / "with_camera",
+        repo_id="someone/with_camera",
+        with_phase_labels=False,
+        extra_features=camera,
+    )
     out = tmp_path / "act"
     lerobot_train(
-        "--policy.type=act", "--policy.pretrained_backbone_weights=null", "--policy.chunk_size=5",
-        "--policy.n_action_steps=5", "--policy.dim_model=64", "--policy.dim_feedforward=128",
-        "--dataset.repo_id=someone/with_camera", f"--dataset.root={root}",
-        "--dataset.filter=uniform", "--dataset.filter_metric=gripper_timing", "--dataset.filter_keep=0.5",
+        "--policy.type=act",
+        "--policy.pretrained_backbone_weights=null",
+        "--policy.chunk_size=5",
+        "--policy.n_action_steps=5",
+        "--policy.dim_model=64",
+        "--policy.dim_feedforward=128",
+        "--dataset.repo_id=someone/with_camera",
+        f"--dataset.root={root}",
+        "--dataset.filter=uniform",
+        "--dataset.filter_metric=gripper_timing",
+        "--dataset.filter_keep=0.5",
         f"--output_dir={out}",
     )
     model = out / "checkpoints" / "last" / "pretrained_model"

@@ -22,8 +22,12 @@ def test_separation_of_hand_made_distributions():
 
 def test_weighted_aggregate_weights_each_phase_by_its_separation(contaminated_dataset):
     batch = load_episodes(contaminated_dataset)
-    selection = {"PREGRASP": "isolation_forest", "DESCEND": "knn_distance", "LIFT": "gripper_timing",
-                 "TRANSPORT": "smoothness"}
+    selection = {
+        "PREGRASP": "isolation_forest",
+        "DESCEND": "knn_distance",
+        "LIFT": "gripper_timing",
+        "TRANSPORT": "smoothness",
+    }
     weighted = curate(batch, "phase_gated", phase_metrics=selection, aggregate="weighted")
     weights = weighted.settings["weights"]
     for phase, metric in selection.items():

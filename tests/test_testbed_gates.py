@@ -1,7 +1,7 @@
 """Expert gates on every task in real LIBERO (helpers in test_testbed_gates_common.py)."""
 
 import pytest
-from test_testbed_gates_common import check_defective_fail, check_phases, clean_success_rate, run_batch
+from gates_helpers import check_defective_fail, check_phases, clean_success_rate, run_batch
 
 pytestmark = [pytest.mark.libero, pytest.mark.slow]
 TASKS = ["libero_object_0", "libero_spatial_0", "libero_goal_8"]

@@ -7,7 +7,8 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from lerobot_phasecure.testbed.generate import GROUND_TRUTH_FILE, GenerateConfig, generate
+from lerobot_phasecure.engine.diagnostics import GROUND_TRUTH_FILE
+from lerobot_phasecure.testbed.generate import GenerateConfig, generate
 from lerobot_phasecure.testbed.seeds import DEMO_SEED_RANGE
 
 pytestmark = [pytest.mark.libero, pytest.mark.slow]
@@ -19,7 +20,10 @@ def _columns(root):
     files = sorted((root / "data").rglob("*.parquet"))
     table = pq.read_table(files[0]) if len(files) == 1 else None
     assert table is not None, files
-    return {k: np.asarray(table.column(k).to_pylist()) for k in ("observation.state", "observation.phase", "action", "episode_index")}
+    return {
+        k: np.asarray(table.column(k).to_pylist())
+        for k in ("observation.state", "observation.phase", "action", "episode_index")
+    }
 
 
 @pytest.fixture(scope="module")
@@ -35,7 +39,9 @@ def test_dataset_schema(generated):
     feats = info["features"]
     assert info["fps"] == 20 and info["total_episodes"] == 4
     state_names = feats["observation.state"]["names"]
-    assert feats["observation.state"]["dtype"] == "float32" and len(state_names) == feats["observation.state"]["shape"][0]
+    assert (
+        feats["observation.state"]["dtype"] == "float32" and len(state_names) == feats["observation.state"]["shape"][0]
+    )
     assert sum("gripper" in n for n in state_names) == 1
     assert feats["observation.phase"]["dtype"] == "int64" and list(feats["observation.phase"]["shape"]) == [1]
     assert feats["action"]["names"] == ["delta_x", "delta_y", "delta_z", "gripper"]
@@ -43,8 +49,10 @@ def test_dataset_schema(generated):
     for e in range(4):
         phases = cols["observation.phase"][cols["episode_index"] == e].reshape(-1)
         assert set(phases.tolist()) == {0, 1, 2, 3} and np.all(np.diff(phases) >= 0)
-    tasks = (root / "meta" / "tasks.parquet")
-    assert "bowl" in str(pq.read_table(tasks).to_pandas().index.tolist() + pq.read_table(tasks).to_pandas().columns.tolist())
+    tasks = root / "meta" / "tasks.parquet"
+    assert "bowl" in str(
+        pq.read_table(tasks).to_pandas().index.tolist() + pq.read_table(tasks).to_pandas().columns.tolist()
+    )
 
 
 def test_ground_truth_sidecar(generated):

@@ -18,14 +18,15 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "curate": ("lerobot_phasecure.cli.curate:main", "write a curated copy of a LeRobotDataset"),
     "select": ("lerobot_phasecure.cli.select:main", "choose a metric per phase from a few labelled episodes"),
     "report": ("lerobot_phasecure.cli.report:main", "write an HTML report of a scores table"),
-    "train": ("lerobot_phasecure.policies.phase_mlp.training:main", "train the phase_mlp policy on a dataset (or its kept episodes)"),
+    "train": (
+        "lerobot_phasecure.policies.phase_mlp.training:main",
+        "train the phase_mlp policy on a dataset (or its kept episodes)",
+    ),
     "reproduce": ("lerobot_phasecure.cli.reproduce:main", "run or resume an experiment and write its tables"),
     "demo": ("lerobot_phasecure.cli.demo:main", "the main job on its embedded default"),
     "generate": ("lerobot_phasecure.testbed.generate:main", "write contaminated LIBERO demonstration datasets"),
     "eval": ("lerobot_phasecure.testbed.evaluate:main", "closed-loop success rate of a saved policy in LIBERO"),
 }
-
-
 
 
 def quiet_lerobot() -> None:
@@ -38,8 +39,11 @@ def _usage() -> str:
     width = max(map(len, SUBCOMMANDS))
     lines = ["usage: phasecure SUBCOMMAND [--option=value ...]", "", "subcommands:"]
     lines += [f"  {name:<{width}}  {text}" for name, (_, text) in SUBCOMMANDS.items()]
-    lines += ["", "`phasecure SUBCOMMAND --help` explains every option of SUBCOMMAND.",
-              "Bad input prints one `error:` line (exit status 2); --debug or PHASECURE_DEBUG=1 adds the traceback."]
+    lines += [
+        "",
+        "`phasecure SUBCOMMAND --help` explains every option of SUBCOMMAND.",
+        "Bad input prints one `error:` line (exit status 2); --debug or PHASECURE_DEBUG=1 adds the traceback.",
+    ]
     return "\n".join(lines)
 
 

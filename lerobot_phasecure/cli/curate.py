@@ -1,7 +1,6 @@
 """`phasecure curate`: write the kept episodes of a LeRobotDataset as a new dataset (and
 optionally push it, with a dataset card recording its provenance, to the hub)."""
 
-
 import logging
 from pathlib import Path
 
@@ -33,9 +32,11 @@ def phase_labels(result: CurationResult, write: bool | None) -> dict[int, np.nda
     row = {int(e): i for i, e in enumerate(batch.episode_index)}
     missing = [e for e in result.kept_episodes if batch.unsegmented[row[e]]]
     if missing:
-        message = (f"{len(missing)} kept episodes have no phases ({missing[:10]}), so observation.phase cannot be "
-                   "written for them. Drop them (a phase-based --curation.strategy ranks them last) or pass "
-                   "--write_phases=false.")
+        message = (
+            f"{len(missing)} kept episodes have no phases ({missing[:10]}), so observation.phase cannot be "
+            "written for them. Drop them (a phase-based --curation.strategy ranks them last) or pass "
+            "--write_phases=false."
+        )
         if write:
             raise UsageError(message)
         log.warning("%s The copy is written without observation.phase.", message)
@@ -57,8 +58,9 @@ def run(cfg: CurateConfig) -> Path:
     check_output_root(Path(cfg.output_root), sources=[resolve_root(source)], overwrite=cfg.overwrite)
     result = curate(source, **cfg.curation.curate_kwargs(), **cfg.dataset.read_kwargs(), progress=True)
     phases = phase_labels(result, cfg.write_phases)
-    out = write_curated_dataset(source, result, cfg.output_root, repo_id=cfg.output_repo_id, overwrite=cfg.overwrite,
-                                phase_labels=phases)
+    out = write_curated_dataset(
+        source, result, cfg.output_root, repo_id=cfg.output_repo_id, overwrite=cfg.overwrite, phase_labels=phases
+    )
     if cfg.report:
         truth = load_ground_truth(result.settings["dataset"])
         write_report(out / PROVENANCE_DIR / "report.html", result.scores, result.settings, truth, result.batch)

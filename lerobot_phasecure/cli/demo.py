@@ -22,7 +22,7 @@ from lerobot_phasecure.cli import quiet_lerobot
 
 @dataclass
 class DemoConfig:
-    # Experiment configuration to run (a path or a name in configs/experiments/).
+    # Experiment configuration to run (a path or a name in lerobot_phasecure/configs/experiments/).
     config: str = "demo"
     # Where the demo writes its datasets, scores, curated copy, checkpoints and tables.
     output_dir: str = "outputs/demo"
@@ -47,7 +47,13 @@ def main(cfg: DemoConfig) -> None:
     ensure_datasets(experiment, cfg.workers)
     source = dataset_dir(experiment) / experiment.tasks[0]
     score_script.run(ScoreConfig(dataset=DatasetSource(root=str(source)), output=str(out / "scores")))
-    curate_script.run(CurateConfig(dataset=DatasetSource(root=str(source)), output_root=str(out / "curated"),
-                                   overwrite=True, curation=CurationSettings(strategy="uniform", metric="gripper_timing")))
+    curate_script.run(
+        CurateConfig(
+            dataset=DatasetSource(root=str(source)),
+            output_root=str(out / "curated"),
+            overwrite=True,
+            curation=CurationSettings(strategy="uniform", metric="gripper_timing"),
+        )
+    )
     run_experiment(experiment, out / "results", workers=cfg.workers, work_dir=out / "work")
     print((out / "results" / experiment.name / "README.md").read_text())

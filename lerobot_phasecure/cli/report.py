@@ -1,6 +1,5 @@
 """`phasecure report`: the HTML report of a scores table written by `phasecure score`."""
 
-
 import json
 from dataclasses import dataclass
 from pathlib import Path

@@ -9,7 +9,7 @@ import draccus
 
 @dataclass
 class ReproduceConfig:
-    # Experiment configuration: a path, or a name in configs/experiments/ (paper, demo,
+    # Experiment configuration: a path, or a name in lerobot_phasecure/configs/experiments/ (paper, demo,
     # smoke).
     config: str = "demo"
     # Folder of the results tables and per-cell JSON (one subfolder per experiment).
@@ -54,7 +54,14 @@ def main(cfg: ReproduceConfig) -> None:
         collect_results(experiment, cfg.results_dir)
         print(f"Tables of the finished cells in {cfg.results_dir}/{experiment.name}/")
         return
-    summary = run_experiment(experiment, cfg.results_dir, workers=cfg.workers, executor=cfg.executor,
-                             ray_address=cfg.ray_address, work_dir=cfg.work_dir,
-                             only_tasks=cfg.only_tasks, only_conditions=cfg.only_conditions)
+    summary = run_experiment(
+        experiment,
+        cfg.results_dir,
+        workers=cfg.workers,
+        executor=cfg.executor,
+        ray_address=cfg.ray_address,
+        work_dir=cfg.work_dir,
+        only_tasks=cfg.only_tasks,
+        only_conditions=cfg.only_conditions,
+    )
     print(f"Results in {cfg.results_dir}/{experiment.name}/ (wall {summary['timing']['wall_seconds'] / 60:.1f} min)")

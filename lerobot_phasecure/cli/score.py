@@ -1,7 +1,6 @@
 """`phasecure score`: score every episode of a LeRobotDataset with every metric in every
 phase, and write the table (parquet and CSV) and an HTML report."""
 
-
 import logging
 from pathlib import Path
 
@@ -16,8 +15,13 @@ from lerobot_phasecure.engine.report import write_report
 
 
 def run(cfg: ScoreConfig) -> Path:
-    result = curate(cfg.dataset.location(), **cfg.curation.curate_kwargs(), **cfg.dataset.read_kwargs(),
-                    score_all=True, progress=True)
+    result = curate(
+        cfg.dataset.location(),
+        **cfg.curation.curate_kwargs(),
+        **cfg.dataset.read_kwargs(),
+        score_all=True,
+        progress=True,
+    )
     out = Path(cfg.output)
     atomic_write_frame(result.scores, out.with_suffix(".parquet"))
     atomic_write_frame(result.scores, out.with_suffix(".csv"))
@@ -25,8 +29,10 @@ def run(cfg: ScoreConfig) -> Path:
     if cfg.report:
         truth = load_ground_truth(result.settings["dataset"])
         write_report(out.with_suffix(".html"), result.scores, result.settings, truth, result.batch)
-    print(f"Scored {len(result.scores)} episodes -> {out.with_suffix('.parquet')} (and .csv"
-          f"{', .html' if cfg.report else ''}); the strategy keeps {len(result.kept_episodes)}.")
+    print(
+        f"Scored {len(result.scores)} episodes -> {out.with_suffix('.parquet')} (and .csv"
+        f"{', .html' if cfg.report else ''}); the strategy keeps {len(result.kept_episodes)}."
+    )
     return out
 
 

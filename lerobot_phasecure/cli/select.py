@@ -1,7 +1,6 @@
 """`phasecure select`: a metric per phase chosen from a few labelled episodes, written as
 the selection file that `phasecure curate --curation.selection=` reads."""
 
-
 import logging
 from pathlib import Path
 
@@ -28,8 +27,12 @@ def run(cfg: SelectConfig) -> Selection:
             "--labels.feature=next.success (a per-frame success flag)."
         )
     if min(len(labels["good"]), len(labels["bad"])) < MIN_LABELS:
-        log.warning("Only %d good and %d bad labelled episodes; %d of each give a steadier choice.",
-                    len(labels["good"]), len(labels["bad"]), MIN_LABELS)
+        log.warning(
+            "Only %d good and %d bad labelled episodes; %d of each give a steadier choice.",
+            len(labels["good"]),
+            len(labels["bad"]),
+            MIN_LABELS,
+        )
     selection = select_from_labels(source, labels, cfg.candidates, **cfg.dataset.read_kwargs())
     out = Path(cfg.output)
     selection.save(out)

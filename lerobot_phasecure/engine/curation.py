@@ -13,6 +13,7 @@ import numpy as np
 import pandas as pd
 from tqdm.auto import tqdm
 
+from lerobot_phasecure.engine import settings as defaults
 from lerobot_phasecure.engine.episodes import (
     DEFAULT_ACTION_KEY,
     DEFAULT_PHASE_KEY,
@@ -139,15 +140,15 @@ class CurationResult:
 
 def curate(
     dataset: str | Path | EpisodeBatch,
-    strategy: str = "phase_gated",
+    strategy: str = defaults.STRATEGY,
     *,
     metric: str | None = None,
     phase_metrics: dict[str, str] | None = None,
     selection: str | Path | Selection | None = None,
     threshold: float | None = None,
     phase_success: dict[str, float] | None = None,
-    aggregate: str = "mean",
-    keep_fraction: float = 0.75,
+    aggregate: str = defaults.AGGREGATE,
+    keep_fraction: float = defaults.KEEP_FRACTION,
     keep: int | None = None,
     phase: str | None = None,
     state_key: str = DEFAULT_STATE_KEY,
@@ -166,8 +167,8 @@ def curate(
         dataset: a dataset root, a repo id in the local LeRobot cache, or an
             already-loaded `EpisodeBatch`.
         strategy: ``global``, ``uniform`` or ``phase_gated``.
-        metric: the metric of ``global`` and ``uniform``, and the fallback of a
-            thresholded ``phase_gated``.
+        metric: the metric of ``global`` and ``uniform`` (default, as everywhere:
+            ``gripper_timing``), and the fallback of a thresholded ``phase_gated``.
         phase_metrics: {phase: metric} for ``phase_gated``.
         selection: a selection file (or `Selection`) giving phase_metrics, and optionally
             phase_success, threshold and the fallback metric; explicit arguments win.
@@ -202,6 +203,8 @@ def curate(
         if strategy == "global":
             metric = metric or selection.extra.get("global_metric")
         metric = metric or selection.uniform_metric
+    if metric is None and strategy in ("global", "uniform"):
+        metric = defaults.METRIC
     keep_fraction = check_keep_fraction(keep_fraction)
     plan = make_plan(
         strategy,
@@ -249,7 +252,9 @@ def curate(
         )
     if unsegmented:
         log.warning(
-            "%d of %d episodes have no phases (%s); %s", len(unsegmented), batch.num_episodes,
+            "%d of %d episodes have no phases (%s); %s",
+            len(unsegmented),
+            batch.num_episodes,
             "; ".join(f"{r}: {sum(v == r for v in unsegmented.values())}" for r in sorted(set(unsegmented.values()))),
             "they rank last in every phase." if uses_phases else "whole-trajectory scores are unaffected.",
         )
@@ -280,12 +285,19 @@ def curate(
         table[rank_column(phase, name)] = ranks
     # A metric that scores every episode alike in its segment (gripper timing where the
     # gripper never moves) ranks nothing there: say so, it is easy to select by accident.
-    flat = [f"{segment_name(p)}.{m}" for p, m in plan.assignments
-            if np.allclose(scores[(p, m)], scores[(p, m)][0], rtol=0, atol=1e-12, equal_nan=True)]
+    flat = [
+        f"{segment_name(p)}.{m}"
+        for p, m in plan.assignments
+        if np.allclose(scores[(p, m)], scores[(p, m)][0], rtol=0, atol=1e-12, equal_nan=True)
+    ]
     if flat:  # uniform uses one metric everywhere by design: a note, not a warning
-        log.log(logging.INFO if plan.strategy == "uniform" else logging.WARNING,
-                "%s: every episode has the same score, so %s nothing and the other segments decide; "
-                "choose another metric there.", ", ".join(flat), "they rank" if len(flat) > 1 else "it ranks")
+        log.log(
+            logging.INFO if plan.strategy == "uniform" else logging.WARNING,
+            "%s: every episode has the same score, so %s nothing and the other segments decide; "
+            "choose another metric there.",
+            ", ".join(flat),
+            "they rank" if len(flat) > 1 else "it ranks",
+        )
     ranks = np.stack([table[rank_column(p, m)] for p, m in plan.assignments], axis=1)
     # weighted: each phase counts by how cleanly its scores split into two groups.
     weights = np.array([separation(scores[a]) for a in plan.assignments]) if plan.aggregate == "weighted" else None
@@ -304,7 +316,9 @@ def curate(
     settings = {
         **plan.describe(),
         "no_signal": flat,
-        "weights": None if weights is None else {segment_name(p): float(w) for (p, _), w in zip(plan.assignments, weights)},
+        "weights": None
+        if weights is None
+        else {segment_name(p): float(w) for (p, _), w in zip(plan.assignments, weights)},
         "metric": metric,
         "phase_metrics": {segment_name(p): m for p, m in plan.assignments} if strategy == "phase_gated" else None,
         "threshold": threshold,

@@ -97,7 +97,7 @@ def _parse_stats_column(column: str) -> tuple[str, str] | None:
     """`stats/<feature>/<stat>` -> (feature, stat); feature names may contain '/'."""
     if not column.startswith("stats/"):
         return None
-    feature, sep, stat = column[len("stats/"):].rpartition("/")
+    feature, sep, stat = column[len("stats/") :].rpartition("/")
     if not sep or not feature or not stat:
         return None
     return feature, stat
@@ -339,13 +339,25 @@ def lerobot_stats_functions():
         return SimpleNamespace(**functions, origin=path)
     from lerobot.datasets import compute_stats
 
-    return SimpleNamespace(aggregate_stats=compute_stats.aggregate_stats,
-                           compute_episode_stats=compute_stats.compute_episode_stats, origin="module")
+    return SimpleNamespace(
+        aggregate_stats=compute_stats.aggregate_stats,
+        compute_episode_stats=compute_stats.compute_episode_stats,
+        origin="module",
+    )
 
 
-def _reindex_batch(table: pa.Table, rel: str, start: int, new_of_old: np.ndarray, new_task_of_old: np.ndarray,
-                   schema: pa.Schema, extra_flat: dict, offsets: np.ndarray, lengths: np.ndarray,
-                   out_features: dict) -> tuple[pa.Table | None, np.ndarray, np.ndarray]:
+def _reindex_batch(
+    table: pa.Table,
+    rel: str,
+    start: int,
+    new_of_old: np.ndarray,
+    new_task_of_old: np.ndarray,
+    schema: pa.Schema,
+    extra_flat: dict,
+    offsets: np.ndarray,
+    lengths: np.ndarray,
+    out_features: dict,
+) -> tuple[pa.Table | None, np.ndarray, np.ndarray]:
     """The kept rows of one batch of a data file, re-indexed from `start`, in `schema`
     (None when the batch holds no kept row), with their new episode and frame indices."""
     total, max_task = len(new_of_old), len(new_task_of_old) - 1
@@ -458,8 +470,10 @@ def write_episode_subset(
                 f"{source_root}: a {key!r} video file holds kept and dropped episodes; cutting it needs "
                 "a re-encode (LeRobot's delete_episodes)."
             )
-        video_files += [info["video_path"].format(video_key=key, chunk_index=int(i >> 32), file_index=int(i & 0xFFFFFFFF))
-                        for i in kept_files]
+        video_files += [
+            info["video_path"].format(video_key=key, chunk_index=int(i >> 32), file_index=int(i & 0xFFFFFFFF))
+            for i in kept_files
+        ]
 
     # Tasks the kept episodes use, in the source's order.
     src_tasks = pd.read_parquet(source_root / TASKS_PATH)
@@ -486,8 +500,10 @@ def write_episode_subset(
     for name, per_ep in extra_values.items():
         extra_flat[name] = np.concatenate([per_ep[e] for e in kept])
     data_path = info.get("data_path") or DEFAULT_DATA_PATH
-    first = data_path.format(chunk_index=int(kept_table.column("data/chunk_index")[0].as_py()),
-                             file_index=int(kept_table.column("data/file_index")[0].as_py()))
+    first = data_path.format(
+        chunk_index=int(kept_table.column("data/chunk_index")[0].as_py()),
+        file_index=int(kept_table.column("data/file_index")[0].as_py()),
+    )
     hf_schema = _output_schema(pq.read_schema(source_root / first), out_features, set(extra_features))
 
     output_dir.mkdir(parents=True, exist_ok=False)
@@ -514,8 +530,17 @@ def write_episode_subset(
             with pq.ParquetFile(source_root / rel) as handle:
                 for batch in handle.iter_batches(batch_size=BATCH_ROWS):
                     out, new_ep, new_index = _reindex_batch(
-                        pa.Table.from_batches([batch]), rel, global_index, new_of_old, new_task_of_old,
-                        hf_schema, extra_flat, offsets, lengths, out_features)
+                        pa.Table.from_batches([batch]),
+                        rel,
+                        global_index,
+                        new_of_old,
+                        new_task_of_old,
+                        hf_schema,
+                        extra_flat,
+                        offsets,
+                        lengths,
+                        out_features,
+                    )
                     if out is None:
                         continue
                     if writer is None:
@@ -595,8 +620,9 @@ def write_episode_subset(
     _write_json(_serialise(ordered), output_dir / STATS_PATH)
 
     # Tasks and info.
-    tasks_out = pd.DataFrame({"task_index": np.arange(len(new_tasks), dtype=np.int64)},
-                             index=pd.Index(new_tasks, name="task"))
+    tasks_out = pd.DataFrame(
+        {"task_index": np.arange(len(new_tasks), dtype=np.int64)}, index=pd.Index(new_tasks, name="task")
+    )
     (output_dir / TASKS_PATH).parent.mkdir(parents=True, exist_ok=True)
     tasks_out.to_parquet(output_dir / TASKS_PATH)
     new_info = dict(info)
@@ -606,8 +632,15 @@ def write_episode_subset(
     new_info["total_tasks"] = len(new_tasks)
     new_info["splits"] = {"train": f"0:{n_new}"}
     _write_json(new_info, output_dir / INFO_PATH)
-    logger.info("Wrote %d of %d episodes (%d frames) of %s to %s%s", n_new, total, int(lengths.sum()),
-                source_root, output_dir, f" as {repo_id}" if repo_id else "")
+    logger.info(
+        "Wrote %d of %d episodes (%d frames) of %s to %s%s",
+        n_new,
+        total,
+        int(lengths.sum()),
+        source_root,
+        output_dir,
+        f" as {repo_id}" if repo_id else "",
+    )
     return SubsetSummary(output_dir, n_new, int(lengths.sum()), new_tasks, written, video_files)
 
 
@@ -635,8 +668,8 @@ def _write_episodes_meta(columns: dict, output_dir: Path, info: dict) -> None:
     for k, start in enumerate(starts):
         if k:
             chunk, file = _next_chunk_file(chunk, file, chunks_size)
-        meta_chunk[start:start + rows_per_file] = chunk
-        meta_file[start:start + rows_per_file] = file
+        meta_chunk[start : start + rows_per_file] = chunk
+        meta_file[start : start + rows_per_file] = file
     table = table.append_column("meta/episodes/chunk_index", pa.array(meta_chunk, pa.int64()))
     table = table.append_column("meta/episodes/file_index", pa.array(meta_file, pa.int64()))
     for start in starts:

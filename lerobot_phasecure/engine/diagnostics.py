@@ -18,10 +18,11 @@ from lerobot_phasecure.engine.io import atomic_write_text
 GROUND_TRUTH_FILE = "phasecure_ground_truth.json"
 
 
-def write_ground_truth(root: Path, episodes: list[dict]) -> Path:
-    """Write per-episode ground truth ({"episode_index", "defective", ...}) beside a dataset."""
+def write_ground_truth(root: Path, episodes: list[dict], **about) -> Path:
+    """Write per-episode ground truth ({"episode_index", "defective", ...}) beside a dataset,
+    after `about` (how the dataset was made: task, defect, seed, ...)."""
     path = Path(root) / GROUND_TRUTH_FILE
-    atomic_write_text(path, json.dumps({"episodes": episodes}, indent=1) + "\n")
+    atomic_write_text(path, json.dumps({**about, "episodes": episodes}, indent=1) + "\n")
     return path
 
 
@@ -61,7 +62,9 @@ def curation_diagnostics(scores: pd.DataFrame, truth: pd.DataFrame) -> dict:
         "clean_kept": int((~defective & kept).sum()),
         "auroc": detection_auroc(scores["aggregate"].to_numpy(), defective),
         "auroc_by_column": {
-            col: detection_auroc(scores[col].to_numpy(), defective) for col in scores.columns if col.startswith("score.")
+            col: detection_auroc(scores[col].to_numpy(), defective)
+            for col in scores.columns
+            if col.startswith("score.")
         },
     }
     return out

@@ -17,13 +17,14 @@ import pyarrow as pa
 import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
+from lerobot_phasecure.engine import settings
 from lerobot_phasecure.engine.errors import UsageError
 from lerobot_phasecure.engine.phases import NUM_PHASES, PHASE_KEY, bounds_from_labels, segment_gripper
 
 log = logging.getLogger(__name__)
 
-DEFAULT_STATE_KEY = "observation.state"
-DEFAULT_ACTION_KEY = "action"
+DEFAULT_STATE_KEY = settings.STATE_KEY
+DEFAULT_ACTION_KEY = settings.ACTION_KEY
 DEFAULT_PHASE_KEY = PHASE_KEY
 
 
@@ -113,7 +114,9 @@ class EpisodeBatch:
             unsegmented=self.unsegmented[rows],
             events=self.events[rows],
             full_bounds=self.full_bounds[rows],
-            gripper_full=None if self.gripper_full is None else [self.gripper_full[i] for i in np.arange(self.num_episodes)[rows]],
+            gripper_full=None
+            if self.gripper_full is None
+            else [self.gripper_full[i] for i in np.arange(self.num_episodes)[rows]],
         )
 
 
@@ -173,9 +176,7 @@ def find_gripper_channel(names: list[str], override: int | str | None = None) ->
     if override is not None:
         if isinstance(override, str) and not override.lstrip("-").isdigit():
             if override not in names:
-                raise DatasetError(
-                    f"gripper_channel={override!r} is not a channel. Channels: {names}."
-                )
+                raise DatasetError(f"gripper_channel={override!r} is not a channel. Channels: {names}.")
             return names.index(override)
         idx = int(override)
         if not -len(names) <= idx < len(names):
@@ -211,7 +212,10 @@ def locate_gripper(
             if len(hits) > 1:
                 log.warning(
                     "%d %s channels are named like a gripper (%s); phases come from %r. Choose another "
-                    "with --dataset.gripper_channel=NAME.", len(hits), source, ", ".join(names[i] for i in hits),
+                    "with --dataset.gripper_channel=NAME.",
+                    len(hits),
+                    source,
+                    ", ".join(names[i] for i in hits),
                     names[hits[0]],
                 )
             elif source == "action":
@@ -273,9 +277,7 @@ def load_episodes(
         if key not in features:
             vector_keys = [k for k, f in features.items() if f.get("dtype") in ("float32", "float64")]
             flag = "--dataset." + role
-            raise DatasetError(
-                f"{root} has no feature {key!r} ({role}). Pass {flag}= one of: {vector_keys}."
-            )
+            raise DatasetError(f"{root} has no feature {key!r} ({role}). Pass {flag}= one of: {vector_keys}.")
     use_labels = phase_key is not None and phase_key in features
     state_names = channel_names(info, state_key)
     action_names = channel_names(info, action_key)
@@ -306,9 +308,7 @@ def load_episodes(
                 + "). Pass --dataset.episodes with indices it has."
             )
     if len(ep_ids) < 2:
-        raise DatasetError(
-            f"{root} has {len(ep_ids)} episode(s) to rank; curation needs at least two."
-        )
+        raise DatasetError(f"{root} has {len(ep_ids)} episode(s) to rank; curation needs at least two.")
 
     horizon = int(lengths.min()) if truncate is None else int(truncate)
     if horizon < 2:
@@ -392,8 +392,11 @@ def load_episodes(
         fps=float(info.get("fps", 30)),
         phase_source=source,
         root=root,
-        meta={"total_episodes": int(info.get("total_episodes", len(ep_ids))), "truncate": horizon,
-              "gripper_levels": levels},
+        meta={
+            "total_episodes": int(info.get("total_episodes", len(ep_ids))),
+            "truncate": horizon,
+            "gripper_levels": levels,
+        },
         gripper=gripper,
         gripper_name=gripper_name,
         unsegmented=unsegmented,

@@ -114,16 +114,25 @@ def write_curated_dataset(
         )
         atomic_write_frame(scores, provenance / "scores.parquet")
         atomic_write_frame(scores, provenance / "scores.csv")
-        settings = {**result.settings, "source": str(source), "source_repo_id": src_repo, "repo_id": repo_id,
-                    "kept_episodes": result.kept_episodes, "dropped_episodes": dropped,
-                    "phase_feature": PHASE_KEY if phase_labels is not None else None}
+        settings = {
+            **result.settings,
+            "source": str(source),
+            "source_repo_id": src_repo,
+            "repo_id": repo_id,
+            "kept_episodes": result.kept_episodes,
+            "dropped_episodes": dropped,
+            "phase_feature": PHASE_KEY if phase_labels is not None else None,
+        }
         atomic_write_text(provenance / "curation.json", json.dumps(settings, indent=2) + "\n")
-    logging.info("Wrote %d of %d episodes to %s", len(result.kept_episodes), result.settings.get("num_episodes"), output)
+    logging.info(
+        "Wrote %d of %d episodes to %s", len(result.kept_episodes), result.settings.get("num_episodes"), output
+    )
     return output
 
 
-def _write_with_delete_episodes(source: Path, src_repo: str, kept: list[int], dropped: list[int], staging: Path,
-                                repo_id: str, extra: dict | None) -> None:
+def _write_with_delete_episodes(
+    source: Path, src_repo: str, kept: list[int], dropped: list[int], staging: Path, repo_id: str, extra: dict | None
+) -> None:
     """The copy by LeRobot's `delete_episodes` (video files to cut), then, with `extra`,
     the fast writer over that copy (all its episodes kept, so its videos are copied whole)."""
     from lerobot.datasets.dataset_tools import delete_episodes
@@ -138,8 +147,10 @@ def _write_with_delete_episodes(source: Path, src_repo: str, kept: list[int], dr
     else:
         shutil.copytree(source, cut, ignore=shutil.ignore_patterns("phasecure", "*.tmp"))
     if extra:
-        remapped = {name: ({new: values[old] for new, old in enumerate(kept)}, feature)
-                    for name, (values, feature) in extra.items()}
+        remapped = {
+            name: ({new: values[old] for new, old in enumerate(kept)}, feature)
+            for name, (values, feature) in extra.items()
+        }
         write_episode_subset(cut, list(range(len(kept))), staging, repo_id, extra_features=remapped)
         shutil.rmtree(cut)
 

@@ -104,8 +104,12 @@ def _pid_alive(pid: int) -> bool:
 
 def _owner_record() -> dict:
     pid = os.getpid()
-    return {"pid": pid, "hostname": socket.gethostname(), "start_time": _process_start_time(pid),
-            "created": time.time()}
+    return {
+        "pid": pid,
+        "hostname": socket.gethostname(),
+        "start_time": _process_start_time(pid),
+        "created": time.time(),
+    }
 
 
 def staging_owner_alive(owner: dict) -> bool | None:

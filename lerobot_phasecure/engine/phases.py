@@ -218,7 +218,15 @@ def _segment_one(g: np.ndarray, floor: float, min_run: int, descend_frames: int 
     hold = g[grasp:release]
     hold_level = float(np.median(hold[len(hold) // 3 :]))  # after the fingers settle
     if grasp < 2 or release - grasp < 2:
-        return nothing, grasp, release, "the grasp is too close to the episode's start", start_closed, open_level, hold_level
+        return (
+            nothing,
+            grasp,
+            release,
+            "the grasp is too close to the episode's start",
+            start_closed,
+            open_level,
+            hold_level,
+        )
     d = descend_frames if descend_frames is not None else max(1, grasp // 10)
     d = int(min(max(d, 1), grasp - 1))
     lift_len = descend_frames if descend_frames is not None else max(1, (release - grasp) // 2)

@@ -41,7 +41,9 @@ def _gripper_plots(scores: pd.DataFrame, batch, plt, per_group: int = 3) -> str:
     row_of = {int(e): i for i, e in enumerate(batch.episode_index)}
     kept = by_position[by_position["kept"]]
     dropped = by_position[~by_position["kept"]]
-    unseg = by_position[by_position["unsegmented"].astype(str) != ""] if "unsegmented" in scores else by_position.iloc[:0]
+    unseg = (
+        by_position[by_position["unsegmented"].astype(str) != ""] if "unsegmented" in scores else by_position.iloc[:0]
+    )
     picks = [("best kept", e) for e in kept["episode_index"].head(per_group)]
     picks += [("worst dropped", e) for e in dropped["episode_index"].tail(per_group)[::-1]]
     picks += [("unsegmented", e) for e in unseg["episode_index"].head(per_group) if ("worst dropped", e) not in picks]
@@ -56,8 +58,15 @@ def _gripper_plots(scores: pd.DataFrame, batch, plt, per_group: int = 3) -> str:
         for p, (a, b) in enumerate(bounds):
             if b > a:
                 ax.axvspan(a, b, color=colours[p], lw=0)
-                ax.text((a + b) / 2, 1.0, PHASE_NAMES[p], transform=ax.get_xaxis_transform(), ha="center",
-                        va="top", fontsize=6)
+                ax.text(
+                    (a + b) / 2,
+                    1.0,
+                    PHASE_NAMES[p],
+                    transform=ax.get_xaxis_transform(),
+                    ha="center",
+                    va="top",
+                    fontsize=6,
+                )
         ax.plot(np.arange(len(g)), g, color="black", lw=1)
         grasp, release = batch.events[i]
         for frame, label, colour in ((grasp, "grasp", "green"), (release, "release", "red")):
@@ -69,16 +78,30 @@ def _gripper_plots(scores: pd.DataFrame, batch, plt, per_group: int = 3) -> str:
         ax.tick_params(labelsize=6)
     axes[-1, 0].set_xlabel("frame (green: grasp, red: release, dotted: truncation for scoring)", fontsize=7)
     fig.tight_layout()
-    return (f"<h2>Gripper signal and the phases found</h2><p>Gripper channel "
-            f"<code>{html.escape(str(batch.gripper_name))}</code>; phases from "
-            f"{html.escape(batch.phase_source)}. If the shaded phases do not match what the robot did, "
-            "pass <code>--dataset.gripper_channel</code> or per-frame labels "
-            "(<code>--dataset.phase_key</code>).</p>" + _png(fig))
+    return (
+        f"<h2>Gripper signal and the phases found</h2><p>Gripper channel "
+        f"<code>{html.escape(str(batch.gripper_name))}</code>; phases from "
+        f"{html.escape(batch.phase_source)}. If the shaded phases do not match what the robot did, "
+        "pass <code>--dataset.gripper_channel</code> or per-frame labels "
+        "(<code>--dataset.phase_key</code>).</p>" + _png(fig)
+    )
 
 
 def _episode_table(scores: pd.DataFrame) -> str:
-    columns = [c for c in ("episode_index", "length", "position", "kept", "lowest_segment", "grasp_frame",
-                           "release_frame", "unsegmented") if c in scores.columns]
+    columns = [
+        c
+        for c in (
+            "episode_index",
+            "length",
+            "position",
+            "kept",
+            "lowest_segment",
+            "grasp_frame",
+            "release_frame",
+            "unsegmented",
+        )
+        if c in scores.columns
+    ]
     frame = scores.sort_values("position")[columns].rename(columns={"lowest_segment": "ranked lowest in"})
     return "<h2>Every episode, best first</h2>" + _table(frame)
 
@@ -102,13 +125,22 @@ def build_report(scores: pd.DataFrame, settings: dict, truth: pd.DataFrame | Non
         f"<b>{html.escape(str(settings.get('aggregate')))}</b>: kept {int(kept.sum())} of {len(kept)} episodes "
         f"(keep_fraction {settings.get('keep_fraction')}), trajectories truncated to {settings.get('truncate')} "
         f"frames, phases from {html.escape(str(settings.get('phase_source')))}.</p>",
-        _table(pd.DataFrame({"segment": list(settings.get("assignments", {})), "metric": list(settings.get("assignments", {}).values())})),
+        _table(
+            pd.DataFrame(
+                {
+                    "segment": list(settings.get("assignments", {})),
+                    "metric": list(settings.get("assignments", {}).values()),
+                }
+            )
+        ),
     ]
     unsegmented = settings.get("unsegmented_episodes") or {}
     if unsegmented:
         listed = ", ".join(f"{e} ({html.escape(r)})" for e, r in list(unsegmented.items())[:50])
-        parts.append(f"<p><b>{len(unsegmented)} episode(s) without phases</b>, ranked last in every phase: "
-                     f"{listed}{' ...' if len(unsegmented) > 50 else ''}.</p>")
+        parts.append(
+            f"<p><b>{len(unsegmented)} episode(s) without phases</b>, ranked last in every phase: "
+            f"{listed}{' ...' if len(unsegmented) > 50 else ''}.</p>"
+        )
 
     parts.append(_gripper_plots(scores, batch, plt))
 
@@ -151,9 +183,14 @@ def build_report(scores: pd.DataFrame, settings: dict, truth: pd.DataFrame | Non
     ax.set_xlabel("original episode length (frames)")
     ax.set_ylabel("aggregate")
     ax.legend(fontsize=7)
-    parts += ["<h2>Length confound check</h2>", "<p>Scores are computed on truncated trajectories; "
-              "a strong correlation with the original length would mean a score measures length, "
-              "not content.</p>", _png(fig), _table(pd.DataFrame(rows))]
+    parts += [
+        "<h2>Length confound check</h2>",
+        "<p>Scores are computed on truncated trajectories; "
+        "a strong correlation with the original length would mean a score measures length, "
+        "not content.</p>",
+        _png(fig),
+        _table(pd.DataFrame(rows)),
+    ]
 
     if truth is not None:
         diag = curation_diagnostics(scores, truth)
@@ -162,13 +199,19 @@ def build_report(scores: pd.DataFrame, settings: dict, truth: pd.DataFrame | Non
             f"<p>{diag['defective_kept']} of {diag['num_defective']} defective episodes survive; "
             f"{diag['clean_kept']} of {len(kept) - diag['num_defective']} clean episodes kept. "
             f"Detection AUROC of the aggregate: {diag['auroc']:.3f}.</p>",
-            _table(pd.DataFrame([{"score": k.removeprefix("score."), "auroc": v} for k, v in diag["auroc_by_column"].items()])),
+            _table(
+                pd.DataFrame(
+                    [{"score": k.removeprefix("score."), "auroc": v} for k, v in diag["auroc_by_column"].items()]
+                )
+            ),
         ]
     parts.append(_episode_table(scores))
     parts.append("</body></html>")
     return "\n".join(parts)
 
 
-def write_report(path: Path, scores: pd.DataFrame, settings: dict, truth: pd.DataFrame | None = None, batch=None) -> Path:
+def write_report(
+    path: Path, scores: pd.DataFrame, settings: dict, truth: pd.DataFrame | None = None, batch=None
+) -> Path:
     atomic_write_text(Path(path), build_report(scores, settings, truth, batch))
     return Path(path)

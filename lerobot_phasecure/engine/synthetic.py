@@ -110,12 +110,20 @@ def make_episodes(
         delta = np.diff(pos, axis=0, append=pos[-1:])
         action = np.concatenate([delta, command[:, None]], axis=1).astype(np.float32)
         if gripper_profile == "rest_closed":
-            grip = _so101_gripper(rng, len(phase), n_pre, lift_start, release_at, n_tr, defective[e] and not missed[e], missed[e])
+            grip = _so101_gripper(
+                rng, len(phase), n_pre, lift_start, release_at, n_tr, defective[e] and not missed[e], missed[e]
+            )
         if joint_space:
             # A smooth, invertible-looking map from Cartesian to 5 joint angles (degrees).
             x, y, z = pos.T
             joints = np.stack(
-                [np.degrees(np.arctan2(y, x + 0.3)), 60 * z + 20 * x, -80 * z + 10 * y, 30 * x - 40 * z, 5 * np.sin(3 * x)],
+                [
+                    np.degrees(np.arctan2(y, x + 0.3)),
+                    60 * z + 20 * x,
+                    -80 * z + 10 * y,
+                    30 * x - 40 * z,
+                    5 * np.sin(3 * x),
+                ],
                 axis=1,
             )
             gripper = grip if gripper_profile == "rest_closed" else 2.0 + (grip - CLOSED) / (OPEN - CLOSED) * 28.0
@@ -164,8 +172,15 @@ def make_bimanual(num_episodes: int, *, num_defective: int = 0, seed: int = 0, f
     its own gripper (`left_gripper.pos`, `right_gripper.pos`). The left arm picks (with
     the early-release defect in `num_defective` episodes); the right arm holds still with
     its gripper at rest but for a little jitter."""
-    base = make_episodes(num_episodes, num_defective=num_defective, seed=seed, joint_space=True,
-                         gripper_profile="rest_closed", transport_frames=(30, 50), fps=fps)
+    base = make_episodes(
+        num_episodes,
+        num_defective=num_defective,
+        seed=seed,
+        joint_space=True,
+        gripper_profile="rest_closed",
+        transport_frames=(30, 50),
+        fps=fps,
+    )
     rng = np.random.default_rng(seed + 1)
     states, actions = [], []
     for state in base.states:
@@ -180,14 +195,19 @@ def make_bimanual(num_episodes: int, *, num_defective: int = 0, seed: int = 0, f
     return out
 
 
-HAND_NAMES = (
-    [f"{side}_arm_joint_{i}" for side in ("left", "right") for i in range(7)]
-    + [f"{side}_hand_joint_{i}" for side in ("left", "right") for i in range(10)]
-)
+HAND_NAMES = [f"{side}_arm_joint_{i}" for side in ("left", "right") for i in range(7)] + [
+    f"{side}_hand_joint_{i}" for side in ("left", "right") for i in range(10)
+]
 
 
 def make_dexterous(
-    num_episodes: int, *, jerky: int = 0, frozen: int = 0, seed: int = 0, length: tuple[int, int] = (90, 120), fps: int = 30
+    num_episodes: int,
+    *,
+    jerky: int = 0,
+    frozen: int = 0,
+    seed: int = 0,
+    length: tuple[int, int] = (90, 120),
+    fps: int = 30,
 ) -> SyntheticEpisodes:
     """A bimanual robot with dexterous hands: 34 joint positions (7 per arm, 10 per hand),
     no channel named like a gripper, action = the commanded positions. `jerky` episodes
@@ -215,7 +235,9 @@ def make_dexterous(
         actions.append(q.astype(np.float32))
         phases.append(np.zeros(n, dtype=np.int64))
     defective = kind != "clean"
-    out = SyntheticEpisodes(states, actions, phases, defective, np.full(num_episodes, np.nan), HAND_NAMES, HAND_NAMES, fps)
+    out = SyntheticEpisodes(
+        states, actions, phases, defective, np.full(num_episodes, np.nan), HAND_NAMES, HAND_NAMES, fps
+    )
     out.defect = np.where(defective, kind, None)
     return out
 
@@ -270,8 +292,7 @@ def write_dataset(
                 {
                     "episode_index": i,
                     "defective": bool(d),
-                    "defect": (episodes.defect[i] if episodes.defect is not None
-                               else ("early_release" if d else None)),
+                    "defect": (episodes.defect[i] if episodes.defect is not None else ("early_release" if d else None)),
                     "release_fraction": None if np.isnan(r) else float(r),
                 }
                 for i, (d, r) in enumerate(zip(episodes.defective, episodes.release_fraction))

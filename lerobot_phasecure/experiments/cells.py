@@ -107,8 +107,10 @@ class Cell:
 def dataset_dir(cfg: ExperimentConfig) -> Path:
     """Where the experiment's datasets live; the folder name carries every generation
     parameter, so a changed parameter generates a new dataset instead of reusing one."""
-    name = (f"{cfg.defect}-n{cfg.num_episodes}-c{cfg.num_clean}-seed{cfg.dataset_seed}-noise{cfg.action_noise:g}"
-            f"-v{DATASET_VERSION}")
+    name = (
+        f"{cfg.defect}-n{cfg.num_episodes}-c{cfg.num_clean}-seed{cfg.dataset_seed}-noise{cfg.action_noise:g}"
+        f"-v{DATASET_VERSION}"
+    )
     return Path(cfg.data_dir) / name
 
 
@@ -225,9 +227,13 @@ def curated_set(payload: dict, dataset=None) -> dict:
     truth = load_ground_truth(root)
     spec = dict(payload["curation"])
     kept, auroc = curate_cell(root if dataset is None else dataset, spec, payload["keep"], truth)
-    return {"kept_episodes": kept, "num_kept": len(kept),
-            "defective_kept": int(truth.loc[kept, "defective"].astype(bool).sum()),
-            "auroc": None if auroc is None or np.isnan(auroc) else float(auroc), "curation": spec}
+    return {
+        "kept_episodes": kept,
+        "num_kept": len(kept),
+        "defective_kept": int(truth.loc[kept, "defective"].astype(bool).sum()),
+        "auroc": None if auroc is None or np.isnan(auroc) else float(auroc),
+        "curation": spec,
+    }
 
 
 def training_key(payload: dict, kept: list[int]) -> str:

@@ -25,7 +25,7 @@ CONDITIONS = (
 )
 # Conditions that use the sweep's per-phase selection: they run once the sweep has finished.
 SELECTION_DEPENDENT = ("phase_gated", "phase_gated_threshold", "worst_phase", "weighted")
-EXPERIMENTS_DIR = Path(__file__).resolve().parents[2] / "configs" / "experiments"
+EXPERIMENTS_DIR = Path(__file__).resolve().parents[1] / "configs" / "experiments"  # shipped in the package
 
 
 class ExperimentConfigError(ValueError):
@@ -40,7 +40,7 @@ class MetricChoice:
 
 @dataclass
 class ExperimentConfig:
-    """One experiment. Every field is documented in configs/experiments/README.md."""
+    """One experiment. Every field is documented in lerobot_phasecure/configs/experiments/README.md."""
 
     name: str
     tasks: list[str]
@@ -93,7 +93,7 @@ def validate(raw: dict, where: str) -> ExperimentConfig:
             data[key] = MetricChoice(**value) if isinstance(value, dict) else MetricChoice(str(value))
     cfg = ExperimentConfig(**data)
     if not cfg.tasks:
-        _fail(where, "tasks is empty; name at least one task of configs/tasks/.")
+        _fail(where, "tasks is empty; name at least one task of lerobot_phasecure/configs/tasks/.")
     for task in cfg.tasks:
         try:
             load_task(task)
@@ -127,7 +127,7 @@ def validate(raw: dict, where: str) -> ExperimentConfig:
 
 
 def load_experiment(name_or_path: str | Path) -> ExperimentConfig:
-    """Load and validate an experiment config: a path, or a name in configs/experiments/."""
+    """Load and validate an experiment config: a path, or a name in lerobot_phasecure/configs/experiments/."""
     path = Path(name_or_path)
     if not path.is_file():
         candidate = EXPERIMENTS_DIR / f"{name_or_path}.json"

@@ -22,8 +22,15 @@ from lerobot_phasecure.experiments.config import SELECTION_DEPENDENT, Experiment
 log = logging.getLogger(__name__)
 # Conditions whose curation is a ranking, in table order; the selection-dependent ones
 # only where the task's sweep has written its selection.
-RANKING = ("uniform", "sweep_free", "sweep_free_global", "phase_gated", "phase_gated_threshold", "worst_phase",
-           "weighted")
+RANKING = (
+    "uniform",
+    "sweep_free",
+    "sweep_free_global",
+    "phase_gated",
+    "phase_gated_threshold",
+    "worst_phase",
+    "weighted",
+)
 
 
 def _selection(results: Path, task: str) -> dict | None:
@@ -55,7 +62,9 @@ def detection_frame(cfg: ExperimentConfig, results: Path) -> pd.DataFrame:
         # any per-phase choice, the metric that detects best in each phase by the labels
         # (an analysis, never a curation strategy).
         for aggregate in ("worst_phase", "weighted"):
-            specs.append(("sweep_free", {**curation_spec(Cell(task, "sweep_free", 0), cfg, None), "aggregate": aggregate}))
+            specs.append(
+                ("sweep_free", {**curation_spec(Cell(task, "sweep_free", 0), cfg, None), "aggregate": aggregate})
+            )
         best = _best_per_phase(batch, cfg, truth)
         for aggregate in ("mean", "worst_phase", "weighted"):
             specs.append(("label_best", {"strategy": "phase_gated", "phase_metrics": best, "aggregate": aggregate}))
@@ -71,8 +80,10 @@ def _best_per_phase(batch, cfg: ExperimentConfig, truth) -> dict[str, str]:
 
     best = {}
     for phase in PHASE_NAMES:
-        aurocs = {m: curate_cell(batch, {"strategy": "global", "metric": m, "phase": phase}, cfg.keep, truth)[1]
-                  for m in cfg.candidates}
+        aurocs = {
+            m: curate_cell(batch, {"strategy": "global", "metric": m, "phase": phase}, cfg.keep, truth)[1]
+            for m in cfg.candidates
+        }
         best[phase] = max(cfg.candidates, key=lambda m: (aurocs[m], -cfg.candidates.index(m)))
     return best
 
@@ -119,16 +130,25 @@ def choice_frame(detection: pd.DataFrame) -> pd.DataFrame:
     from lerobot_phasecure.engine.phases import PHASE_NAMES
 
     def chosen(task, strategy):
-        rows = detection[(detection["task"] == task) & (detection["strategy"] == strategy) & (detection["aggregate"] == "mean")]
+        rows = detection[
+            (detection["task"] == task) & (detection["strategy"] == strategy) & (detection["aggregate"] == "mean")
+        ]
         return json.loads(rows.iloc[0]["metrics"]) if len(rows) else None
 
     rows = []
     for task in detection["task"].unique():
         sweep, free, best = chosen(task, "phase_gated"), chosen(task, "sweep_free"), chosen(task, "label_best")
         for phase in PHASE_NAMES:
-            rows.append({"task": task, "phase": phase, "sweep": sweep[phase] if sweep else "",
-                         "sweep_free": free[phase] if free else "", "label_best": best[phase] if best else "",
-                         "sweep_free_agrees": (free[phase] == sweep[phase]) if sweep and free else None})
+            rows.append(
+                {
+                    "task": task,
+                    "phase": phase,
+                    "sweep": sweep[phase] if sweep else "",
+                    "sweep_free": free[phase] if free else "",
+                    "label_best": best[phase] if best else "",
+                    "sweep_free_agrees": (free[phase] == sweep[phase]) if sweep and free else None,
+                }
+            )
     return pd.DataFrame(rows)
 
 

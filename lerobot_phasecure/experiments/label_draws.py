@@ -40,8 +40,10 @@ def run_task(root: Path, sweep: Selection | None, draws: int, good: int, bad: in
     rows = []
     for draw in range(draws):
         rng = np.random.default_rng(seed + draw)
-        labels = {"good": sorted(rng.choice(clean_idx, good, replace=False).tolist()),
-                  "bad": sorted(rng.choice(bad_idx, bad, replace=False).tolist())}
+        labels = {
+            "good": sorted(rng.choice(clean_idx, good, replace=False).tolist()),
+            "bad": sorted(rng.choice(bad_idx, bad, replace=False).tolist()),
+        }
         unlabelled = ~np.isin(batch.episode_index, labels["good"] + labels["bad"])
         chosen = select_from_labels(batch, labels)
         rankings = {
@@ -55,14 +57,18 @@ def run_task(root: Path, sweep: Selection | None, draws: int, good: int, bad: in
             rankings["sweep:phase_gated"] = curate(batch, "phase_gated", phase_metrics=sweep.phase_metrics)
         for name, result in rankings.items():
             agg = result.scores["aggregate"].to_numpy()
-            rows.append({
-                "task": root.name, "draw": draw, "ranking": name,
-                "metrics": json.dumps(result.settings["assignments"]),
-                "directions": json.dumps(result.settings.get("directions") or {}),
-                "auroc_unlabelled": detection_auroc(agg[unlabelled], defective[unlabelled]),
-                "num_unlabelled": int(unlabelled.sum()),
-                "labels": json.dumps(labels) if name.startswith("labels") else "",
-            })
+            rows.append(
+                {
+                    "task": root.name,
+                    "draw": draw,
+                    "ranking": name,
+                    "metrics": json.dumps(result.settings["assignments"]),
+                    "directions": json.dumps(result.settings.get("directions") or {}),
+                    "auroc_unlabelled": detection_auroc(agg[unlabelled], defective[unlabelled]),
+                    "num_unlabelled": int(unlabelled.sum()),
+                    "labels": json.dumps(labels) if name.startswith("labels") else "",
+                }
+            )
     return rows
 
 
@@ -97,7 +103,9 @@ def main(argv: list[str] | None = None) -> int:
     atomic_write_frame(frame, out / "draws.csv")
     summary = summarise(frame)
     atomic_write_frame(summary, out / "summary.csv")
-    command = "python -m lerobot_phasecure.experiments.label_draws " + " ".join(argv if argv is not None else sys.argv[1:])
+    command = "python -m lerobot_phasecure.experiments.label_draws " + " ".join(
+        argv if argv is not None else sys.argv[1:]
+    )
     text = [
         "# Metrics chosen from a few labelled episodes: detection on the rest",
         "",
@@ -118,7 +126,13 @@ def main(argv: list[str] | None = None) -> int:
     for r in summary.itertuples():
         text.append(f"| {r.task} | {r.ranking} | {r.mean:.3f} | {r.min:.3f} | {r.max:.3f} | {r.draws} |")
     chosen = frame[frame.ranking == "labels:phase_gated"][["task", "draw", "metrics", "directions"]]
-    text += ["", "Metrics chosen per draw (phase-gated):", "", "| task | draw | metrics | flipped |", "|---|---|---|---|"]
+    text += [
+        "",
+        "Metrics chosen per draw (phase-gated):",
+        "",
+        "| task | draw | metrics | flipped |",
+        "|---|---|---|---|",
+    ]
     text += [f"| {r.task} | {r.draw} | {r.metrics} | {r.directions} |" for r in chosen.itertuples()]
     atomic_write_text(out / "README.md", "\n".join(text) + "\n")
     print("\n".join(text))

@@ -178,13 +178,25 @@ def _twin(result: dict, payload: dict, key: str, curated: dict) -> dict:
     """The result of a cell that trains and evaluates exactly what `result`'s cell did
     (same kept episodes, seeds and settings), recorded without running it again: its own
     key, condition and curation (AUROC, resolved spec), `result`'s success and timing."""
-    return {**result, **curated, "key": key, "payload": payload,
-            **{k: payload["cell"][k] for k in ("condition", "seed", "phase", "metric")},
-            "same_work_as": result.get("same_work_as") or result["payload"]["cell"]["condition"]}
+    return {
+        **result,
+        **curated,
+        "key": key,
+        "payload": payload,
+        **{k: payload["cell"][k] for k in ("condition", "seed", "phase", "metric")},
+        "same_work_as": result.get("same_work_as") or result["payload"]["cell"]["condition"],
+    }
 
 
-def run_cells(cells: list[Cell], cfg: ExperimentConfig, results: Path, work_dir: Path, executor,
-              selections: dict[str, dict], progress: bool = True) -> dict[Cell, dict]:
+def run_cells(
+    cells: list[Cell],
+    cfg: ExperimentConfig,
+    results: Path,
+    work_dir: Path,
+    executor,
+    selections: dict[str, dict],
+    progress: bool = True,
+) -> dict[Cell, dict]:
     """Run the cells not already finished with the same key; return every cell's result.
 
     Each pending cell is curated here first (a fraction of a second): a cell whose kept
@@ -248,9 +260,18 @@ def select_metrics(cfg: ExperimentConfig, task: str, sweep: dict[Cell, dict]) ->
 def ensure_datasets(cfg: ExperimentConfig, workers: int) -> None:
     from lerobot_phasecure.testbed.generate import GenerateConfig, generate
 
-    generate(GenerateConfig(tasks=list(cfg.tasks), output_dir=str(dataset_dir(cfg)), num_episodes=cfg.num_episodes,
-                            num_defective=cfg.num_defective, defect=cfg.defect, seed=cfg.dataset_seed,
-                            action_noise=cfg.action_noise, num_workers=workers))
+    generate(
+        GenerateConfig(
+            tasks=list(cfg.tasks),
+            output_dir=str(dataset_dir(cfg)),
+            num_episodes=cfg.num_episodes,
+            num_defective=cfg.num_defective,
+            defect=cfg.defect,
+            seed=cfg.dataset_seed,
+            action_noise=cfg.action_noise,
+            num_workers=workers,
+        )
+    )
 
 
 def collect_results(cfg: ExperimentConfig, results_dir: str | Path = "results", add_wall_seconds: float = 0.0) -> dict:
@@ -266,8 +287,11 @@ def collect_results(cfg: ExperimentConfig, results_dir: str | Path = "results", 
         path = results / "selection" / f"{task}.json"
         if path.is_file():
             saved = json.loads(path.read_text())
-            selections[task] = {"phase_metrics": saved["phase_metrics"], "phase_success": saved["phase_success"],
-                                "sweep_success": saved.get("sweep_success", {})}
+            selections[task] = {
+                "phase_metrics": saved["phase_metrics"],
+                "phase_success": saved["phase_success"],
+                "sweep_success": saved.get("sweep_success", {}),
+            }
             planned += condition_cells(cfg, task, dependent=True)
         for cell in planned:
             # A finished cell of this configuration on whichever stack it ran (one stack for
@@ -305,14 +329,25 @@ def restrict(cfg: ExperimentConfig, tasks: list[str] | None, conditions: list[st
         unknown = sorted(set(chosen or []) - set(known))
         if unknown:
             raise ExperimentConfigError(f"only_{name}: {unknown} not in experiment {cfg.name!r}'s {name} {known}.")
-    return dataclasses.replace(cfg, tasks=[t for t in cfg.tasks if tasks is None or t in tasks],
-                               conditions=[c for c in cfg.conditions if conditions is None or c in conditions])
+    return dataclasses.replace(
+        cfg,
+        tasks=[t for t in cfg.tasks if tasks is None or t in tasks],
+        conditions=[c for c in cfg.conditions if conditions is None or c in conditions],
+    )
 
 
-def run_experiment(cfg: ExperimentConfig, results_dir: str | Path = "results", *, workers: int = 2,
-                   executor: str = "local", ray_address: str | None = None, work_dir: str | Path = "outputs/experiments",
-                   progress: bool = True, only_tasks: list[str] | None = None,
-                   only_conditions: list[str] | None = None) -> dict:
+def run_experiment(
+    cfg: ExperimentConfig,
+    results_dir: str | Path = "results",
+    *,
+    workers: int = 2,
+    executor: str = "local",
+    ray_address: str | None = None,
+    work_dir: str | Path = "outputs/experiments",
+    progress: bool = True,
+    only_tasks: list[str] | None = None,
+    only_conditions: list[str] | None = None,
+) -> dict:
     """Run (or resume) the experiment and write its tables. Returns a summary.
 
     `only_tasks` / `only_conditions` run a part of it; the tables are then written from
@@ -348,13 +383,20 @@ def run_experiment(cfg: ExperimentConfig, results_dir: str | Path = "results", *
         done.update(run_cells(first, cfg, results, work, pool, {}, progress))
         if not needs_sweep:
             continue
-        selection = select_metrics(cfg, task, {c: r for c, r in done.items() if c.condition == "sweep" and c.task == task})
+        selection = select_metrics(
+            cfg, task, {c: r for c, r in done.items() if c.condition == "sweep" and c.task == task}
+        )
         selections[task] = selection
-        Selection(phase_metrics=selection["phase_metrics"], phase_success=selection["phase_success"],
-                  uniform_metric=cfg.uniform_metric.metric, threshold=cfg.threshold,
-                  extra={"task": task, "sweep_success": selection["sweep_success"],
-                         "sweep_seed": cfg.sweep_seed}).save(results / "selection" / f"{task}.json")
-        done.update(run_cells(condition_cells(cfg, task, dependent=True), cfg, results, work, pool, selections, progress))
+        Selection(
+            phase_metrics=selection["phase_metrics"],
+            phase_success=selection["phase_success"],
+            uniform_metric=cfg.uniform_metric.metric,
+            threshold=cfg.threshold,
+            extra={"task": task, "sweep_success": selection["sweep_success"], "sweep_seed": cfg.sweep_seed},
+        ).save(results / "selection" / f"{task}.json")
+        done.update(
+            run_cells(condition_cells(cfg, task, dependent=True), cfg, results, work, pool, selections, progress)
+        )
     wall = time.perf_counter() - t0
     write_detection(full, results_dir)
     if part:

@@ -30,11 +30,19 @@ def bootstrap_ci(values: np.ndarray, *, draws: int = 10_000, level: float = 0.95
 # Paired comparisons (A against B on the same task and seed): the questions the
 # experiments ask. Pairs whose conditions a configuration lacks are left out.
 PAIRS = (
-    ("phase_gated", "uniform"), ("phase_gated", "global"), ("uniform", "global"),
-    ("phase_gated_threshold", "phase_gated"), ("worst_phase", "phase_gated"), ("weighted", "phase_gated"),
+    ("phase_gated", "uniform"),
+    ("phase_gated", "global"),
+    ("uniform", "global"),
+    ("phase_gated_threshold", "phase_gated"),
+    ("worst_phase", "phase_gated"),
+    ("weighted", "phase_gated"),
     ("weighted", "uniform"),
-    ("sweep_free", "phase_gated"), ("sweep_free", "uniform"), ("sweep_free_global", "global"),
-    ("phase_gated", "contaminated"), ("uniform", "contaminated"), ("global", "contaminated"),
+    ("sweep_free", "phase_gated"),
+    ("sweep_free", "uniform"),
+    ("sweep_free_global", "global"),
+    ("phase_gated", "contaminated"),
+    ("uniform", "contaminated"),
+    ("global", "contaminated"),
 )
 
 # The global baseline a sweep would choose (`global_swept`: the candidate best on the
@@ -56,7 +64,9 @@ def swept_global(runs: pd.DataFrame, candidates: pd.DataFrame) -> pd.DataFrame:
 SWEEP_CHOSEN = frozenset(SELECTION_DEPENDENT) | {"global_swept"}
 
 
-def held_out_paired_frame(runs: pd.DataFrame, tasks: list[str], sweep_seed: int, pairs=PAIRS + SWEPT_PAIRS) -> pd.DataFrame:
+def held_out_paired_frame(
+    runs: pd.DataFrame, tasks: list[str], sweep_seed: int, pairs=PAIRS + SWEPT_PAIRS
+) -> pd.DataFrame:
     """`paired_frame` over the seeds other than the sweep seed, for the pairs with a
     condition chosen on that seed: the comparison with no evaluation on the choosing seed."""
     pairs = [p for p in pairs if SWEEP_CHOSEN & set(p)]
@@ -71,9 +81,19 @@ def paired_frame(runs: pd.DataFrame, tasks: list[str], pairs=PAIRS) -> pd.DataFr
     def row(task, a, b, diffs, same):
         diffs = np.asarray(diffs)
         lo, hi = bootstrap_ci(diffs)
-        return {"task": task, "a": a, "b": b, "seeds": len(diffs), "mean_a_minus_b": round(float(diffs.mean()), 1),
-                "ci_low": round(lo, 1), "ci_high": round(hi, 1), "wins": int((diffs > 0).sum()),
-                "ties": int((diffs == 0).sum()), "losses": int((diffs < 0).sum()), "same_episodes": bool(all(same))}
+        return {
+            "task": task,
+            "a": a,
+            "b": b,
+            "seeds": len(diffs),
+            "mean_a_minus_b": round(float(diffs.mean()), 1),
+            "ci_low": round(lo, 1),
+            "ci_high": round(hi, 1),
+            "wins": int((diffs > 0).sum()),
+            "ties": int((diffs == 0).sum()),
+            "losses": int((diffs < 0).sum()),
+            "same_episodes": bool(all(same)),
+        }
 
     rows = []
     for a, b in pairs:
@@ -87,8 +107,15 @@ def paired_frame(runs: pd.DataFrame, tasks: list[str], pairs=PAIRS) -> pd.DataFr
                 same = [left.loc[s, "kept"] == right.loc[s, "kept"] for s in seeds]
                 per_task.append(row(task, a, b, diffs, same) | {"_diffs": list(diffs), "_same": same})
         if len(per_task) > 1:  # pooled over tasks, only where more than one task has the pair
-            per_task.append(row("all tasks", a, b, [d for r in per_task for d in r["_diffs"]],
-                                [x for r in per_task for x in r["_same"]]))
+            per_task.append(
+                row(
+                    "all tasks",
+                    a,
+                    b,
+                    [d for r in per_task for d in r["_diffs"]],
+                    [x for r in per_task for x in r["_same"]],
+                )
+            )
         rows += [{k: v for k, v in r.items() if not k.startswith("_")} for r in per_task]
     return pd.DataFrame(rows)
 
@@ -96,13 +123,24 @@ def paired_frame(runs: pd.DataFrame, tasks: list[str], pairs=PAIRS) -> pd.DataFr
 def results_frame(results: dict) -> pd.DataFrame:
     rows = []
     for cell, r in results.items():
-        rows.append({
-            "task": cell.task, "condition": cell.condition, "seed": cell.seed, "phase": cell.phase,
-            "metric": cell.metric, "success": 100.0 * r["success_rate"], "successes": r["successes"],
-            "rollouts": r["rollouts"], "defective_kept": r["defective_kept"], "num_kept": r["num_kept"],
-            "auroc": r["auroc"], "kept": tuple(r["kept_episodes"]), "same_work_as": r.get("same_work_as"),
-            **{k: v for k, v in r["timing"].items()},
-        })
+        rows.append(
+            {
+                "task": cell.task,
+                "condition": cell.condition,
+                "seed": cell.seed,
+                "phase": cell.phase,
+                "metric": cell.metric,
+                "success": 100.0 * r["success_rate"],
+                "successes": r["successes"],
+                "rollouts": r["rollouts"],
+                "defective_kept": r["defective_kept"],
+                "num_kept": r["num_kept"],
+                "auroc": r["auroc"],
+                "kept": tuple(r["kept_episodes"]),
+                "same_work_as": r.get("same_work_as"),
+                **{k: v for k, v in r["timing"].items()},
+            }
+        )
     return pd.DataFrame(rows)
 
 
@@ -127,12 +165,18 @@ def candidates_frame(runs: pd.DataFrame, cfg: ExperimentConfig) -> pd.DataFrame:
             vals = cand["success"].to_numpy()
             lo, hi = bootstrap_ci(vals)
             on_sweep_seed = cand.loc[cand["seed"] == sweep_seed, "success"]
-            row = {"task": task, "metric": metric, "seeds": len(vals), "mean": round(float(vals.mean()), 1),
-                   "std": round(float(vals.std(ddof=1)), 1) if len(vals) > 1 else float("nan"),
-                   "ci_low": round(lo, 1), "ci_high": round(hi, 1),
-                   "defective_kept": round(float(cand["defective_kept"].mean()), 1),
-                   "auroc": round(float(cand["auroc"].mean()), 3),
-                   "sweep_seed_success": round(float(on_sweep_seed.iloc[0]), 1) if len(on_sweep_seed) else float("nan")}
+            row = {
+                "task": task,
+                "metric": metric,
+                "seeds": len(vals),
+                "mean": round(float(vals.mean()), 1),
+                "std": round(float(vals.std(ddof=1)), 1) if len(vals) > 1 else float("nan"),
+                "ci_low": round(lo, 1),
+                "ci_high": round(hi, 1),
+                "defective_kept": round(float(cand["defective_kept"].mean()), 1),
+                "auroc": round(float(cand["auroc"].mean()), 3),
+                "sweep_seed_success": round(float(on_sweep_seed.iloc[0]), 1) if len(on_sweep_seed) else float("nan"),
+            }
             for other in ("global", "uniform"):
                 if other in by_seed:
                     seeds = sorted(set(cand["seed"]) & set(by_seed[other].index))
@@ -150,11 +194,20 @@ def candidates_frame(runs: pd.DataFrame, cfg: ExperimentConfig) -> pd.DataFrame:
             # The global analogue of the sweep: the candidate with the best success on the
             # sweep's seed (ties: the earlier candidate), judged on every seed like phase-gated.
             scored = [r for r in task_rows if r["sweep_seed_success"] == r["sweep_seed_success"]]
-            chosen = (max(scored, key=lambda r: r["sweep_seed_success"])["metric"]
-                      if scored and len(scored) == len(cfg.candidates) else None)
-            rows += [{k: v for k, v in r.items() if k != "same_episodes_as"}
-                     | {"same_episodes_as": r.get("same_episodes_as", ""), "best": r["mean"] == best,
-                        "chosen_on_sweep_seed": r["metric"] == chosen} for r in task_rows]
+            chosen = (
+                max(scored, key=lambda r: r["sweep_seed_success"])["metric"]
+                if scored and len(scored) == len(cfg.candidates)
+                else None
+            )
+            rows += [
+                {k: v for k, v in r.items() if k != "same_episodes_as"}
+                | {
+                    "same_episodes_as": r.get("same_episodes_as", ""),
+                    "best": r["mean"] == best,
+                    "chosen_on_sweep_seed": r["metric"] == chosen,
+                }
+                for r in task_rows
+            ]
     return pd.DataFrame(rows)
 
 
@@ -167,12 +220,22 @@ def timing_frame(frame: pd.DataFrame) -> pd.DataFrame:
     def shares(kind: str, g: pd.DataFrame) -> dict:
         total = g["total_s"].sum()
         rest = (g["eval_s"] - g["sim_s"] - g["policy_s"]).sum() + g["curate_s"].sum()
-        return {"cells": kind, "run": len(g), "min_per_cell": round(total / len(g) / 60, 2),
-                **{f"{name}_pct": round(100 * v / total, 1) for name, v in
-                   (("train", g["train_s"].sum()), ("sim", g["sim_s"].sum()), ("policy", g["policy_s"].sum()),
-                    ("other", rest))},
-                "steps_per_rollout": round(g["env_steps"].sum() / g["rollouts"].sum(), 1),
-                "sim_ms_per_step": round(1000 * g["sim_s"].sum() / g["env_steps"].sum(), 2)}
+        return {
+            "cells": kind,
+            "run": len(g),
+            "min_per_cell": round(total / len(g) / 60, 2),
+            **{
+                f"{name}_pct": round(100 * v / total, 1)
+                for name, v in (
+                    ("train", g["train_s"].sum()),
+                    ("sim", g["sim_s"].sum()),
+                    ("policy", g["policy_s"].sum()),
+                    ("other", rest),
+                )
+            },
+            "steps_per_rollout": round(g["env_steps"].sum() / g["rollouts"].sum(), 1),
+            "sim_ms_per_step": round(1000 * g["sim_s"].sum() / g["env_steps"].sum(), 2),
+        }
 
     ran = frame[frame["same_work_as"].isna()]
     kinds = ran["condition"].map(lambda c: "global:<candidate>" if c.startswith("global:") else c)
@@ -205,8 +268,9 @@ def versions() -> dict:
     return out
 
 
-def write_tables(cfg: ExperimentConfig, results: Path, cells: dict, selections: dict, *, wall_seconds: float,
-                 data_seconds: float) -> dict:
+def write_tables(
+    cfg: ExperimentConfig, results: Path, cells: dict, selections: dict, *, wall_seconds: float, data_seconds: float
+) -> dict:
     frame = results_frame(cells)
     conditions = [c for c in frame["condition"].unique() if c != "sweep"]
     order = {c: i for i, c in enumerate(cfg.conditions)}
@@ -228,9 +292,18 @@ def write_tables(cfg: ExperimentConfig, results: Path, cells: dict, selections: 
             ci_row[task] = f"{vals.mean():.1f} [{lo:.1f}, {hi:.1f}]" if len(vals) > 1 else row[task]
         main_rows.append(row)
         ci_rows.append(ci_row)
-    texts.append(write_table(results, "main", pd.DataFrame(main_rows), "Success (%), mean ± std over seeds",
-                        f"Seeds {cfg.seeds}, {cfg.rollouts} closed-loop rollouts per seed; std with ddof=1."))
-    texts.append(write_table(results, "main_bootstrap", pd.DataFrame(ci_rows), "Success (%), mean [95% bootstrap CI over seeds]"))
+    texts.append(
+        write_table(
+            results,
+            "main",
+            pd.DataFrame(main_rows),
+            "Success (%), mean ± std over seeds",
+            f"Seeds {cfg.seeds}, {cfg.rollouts} closed-loop rollouts per seed; std with ddof=1.",
+        )
+    )
+    texts.append(
+        write_table(results, "main_bootstrap", pd.DataFrame(ci_rows), "Success (%), mean [95% bootstrap CI over seeds]")
+    )
 
     # Per seed.
     per_seed = runs.pivot_table(index=["task", "condition"], columns="seed", values="success").reset_index()
@@ -239,49 +312,100 @@ def write_tables(cfg: ExperimentConfig, results: Path, cells: dict, selections: 
 
     candidates = candidates_frame(runs, cfg)
     if len(candidates):
-        texts.append(write_table(results, "global_candidates", candidates, "Every candidate metric as a global strategy",
-                            f"Success (%) over seeds, 95% bootstrap interval of the mean; minus_global / minus_uniform: "
-                            f"mean paired difference (same seeds) against the configured global baseline "
-                            f"({cfg.global_metric.metric}) and uniform; defective kept of {cfg.num_defective}; best: the "
-                            f"highest mean, chosen after the fact; chosen_on_sweep_seed: the best on seed {cfg.sweep_seed} "
-                            "alone, what a global sweep would pick. Both stay False on a task until every candidate "
-                            "has run (on the same number of seeds for best, on the sweep's seed for the other)."))
+        texts.append(
+            write_table(
+                results,
+                "global_candidates",
+                candidates,
+                "Every candidate metric as a global strategy",
+                f"Success (%) over seeds, 95% bootstrap interval of the mean; minus_global / minus_uniform: "
+                f"mean paired difference (same seeds) against the configured global baseline "
+                f"({cfg.global_metric.metric}) and uniform; defective kept of {cfg.num_defective}; best: the "
+                f"highest mean, chosen after the fact; chosen_on_sweep_seed: the best on seed {cfg.sweep_seed} "
+                "alone, what a global sweep would pick. Both stay False on a task until every candidate "
+                "has run (on the same number of seeds for best, on the sweep's seed for the other).",
+            )
+        )
 
     compared = pd.concat([runs, swept_global(runs, candidates)])
     paired = paired_frame(compared, cfg.tasks, PAIRS + SWEPT_PAIRS)
     if len(paired):
-        texts.append(write_table(results, "paired", paired, "Paired differences in success (points), A - B, same seeds",
-                            "Per task over the seeds both conditions finished, and over every (task, seed) pair "
-                            "(`all tasks`); 95% percentile bootstrap interval of the mean difference; wins / ties / "
-                            "losses count seeds. `same_episodes`: the two conditions kept the same episodes on "
-                            "every seed, so their difference is not the curation's. `global_swept`: per task, the "
-                            "candidate global metric with the best success on the sweep seed "
-                            "(`global_candidates.md`, chosen_on_sweep_seed)."))
+        texts.append(
+            write_table(
+                results,
+                "paired",
+                paired,
+                "Paired differences in success (points), A - B, same seeds",
+                "Per task over the seeds both conditions finished, and over every (task, seed) pair "
+                "(`all tasks`); 95% percentile bootstrap interval of the mean difference; wins / ties / "
+                "losses count seeds. `same_episodes`: the two conditions kept the same episodes on "
+                "every seed, so their difference is not the curation's. `global_swept`: per task, the "
+                "candidate global metric with the best success on the sweep seed "
+                "(`global_candidates.md`, chosen_on_sweep_seed).",
+            )
+        )
         _plot_paired(results, paired)
         held_out = held_out_paired_frame(compared, cfg.tasks, cfg.sweep_seed)
         if len(held_out):
-            texts.append(write_table(results, "paired_held_out", held_out,
-                                f"Paired differences without the sweep seed ({cfg.sweep_seed})",
-                                "As `paired.md`, for the pairs with a condition whose metrics were chosen on the "
-                                f"sweep seed, over the other seeds only: seed {cfg.sweep_seed} both chose the metric and "
-                                "evaluated it, so the full comparison is optimistic for the chosen condition."))
+            texts.append(
+                write_table(
+                    results,
+                    "paired_held_out",
+                    held_out,
+                    f"Paired differences without the sweep seed ({cfg.sweep_seed})",
+                    "As `paired.md`, for the pairs with a condition whose metrics were chosen on the "
+                    f"sweep seed, over the other seeds only: seed {cfg.sweep_seed} both chose the metric and "
+                    "evaluated it, so the full comparison is optimistic for the chosen condition.",
+                )
+            )
 
     # Defective episodes kept and detection AUROC of each curated set (curation does not
     # depend on the training seed, so these are the same for every seed).
-    diag = runs.groupby(["task", "condition"]).agg(defective_kept=("defective_kept", "mean"),
-                                                    num_kept=("num_kept", "mean"), auroc=("auroc", "mean"),
-                                                    success=("success", "mean")).reset_index()
-    texts.append(write_table(results, "defective_kept", diag.round(3), "Defective episodes kept and detection AUROC",
-                        f"Of {cfg.num_defective} defective episodes in {cfg.num_episodes}; AUROC of the curation "
-                        "ranking at telling clean from defective (empty for oracle and contaminated)."))
+    diag = (
+        runs.groupby(["task", "condition"])
+        .agg(
+            defective_kept=("defective_kept", "mean"),
+            num_kept=("num_kept", "mean"),
+            auroc=("auroc", "mean"),
+            success=("success", "mean"),
+        )
+        .reset_index()
+    )
+    texts.append(
+        write_table(
+            results,
+            "defective_kept",
+            diag.round(3),
+            "Defective episodes kept and detection AUROC",
+            f"Of {cfg.num_defective} defective episodes in {cfg.num_episodes}; AUROC of the curation "
+            "ranking at telling clean from defective (empty for oracle and contaminated).",
+        )
+    )
 
     if selections:
-        sel = pd.DataFrame({"phase": PHASE_NAMES, **{t: [f"{s['phase_metrics'][p]} ({100 * s['phase_success'][p]:.0f}%)"
-                                                          for p in PHASE_NAMES] for t, s in selections.items()}})
-        texts.append(write_table(results, "selection", sel, "Metric selected per phase by the sweep (sweep success)",
-                            f"Sweep seed {cfg.sweep_seed}; ties go to the earlier candidate."))
-        sweep = frame[frame.condition == "sweep"].pivot_table(index=["task", "phase"], columns="metric",
-                                                             values="success").reset_index()
+        sel = pd.DataFrame(
+            {
+                "phase": PHASE_NAMES,
+                **{
+                    t: [f"{s['phase_metrics'][p]} ({100 * s['phase_success'][p]:.0f}%)" for p in PHASE_NAMES]
+                    for t, s in selections.items()
+                },
+            }
+        )
+        texts.append(
+            write_table(
+                results,
+                "selection",
+                sel,
+                "Metric selected per phase by the sweep (sweep success)",
+                f"Sweep seed {cfg.sweep_seed}; ties go to the earlier candidate.",
+            )
+        )
+        sweep = (
+            frame[frame.condition == "sweep"]
+            .pivot_table(index=["task", "phase"], columns="metric", values="success")
+            .reset_index()
+        )
         texts.append(write_table(results, "sweep", sweep.round(1), "Sweep success (%) per phase and metric"))
         rows = []
         for task in cfg.tasks:
@@ -289,17 +413,37 @@ def write_tables(cfg: ExperimentConfig, results: Path, cells: dict, selections: 
             b = runs[(runs.task == task) & (runs.condition == "phase_gated_threshold")].sort_values("seed")
             if len(a) and len(b):
                 fallbacks = [p for p in PHASE_NAMES if selections[task]["phase_success"][p] < cfg.threshold]
-                rows.append({"task": task, "fallback_phases": ", ".join(fallbacks) or "none",
-                             "same_episodes": bool((a["kept"].to_numpy() == b["kept"].to_numpy()).all()),
-                             "phase_gated": round(a["success"].mean(), 1), "thresholded": round(b["success"].mean(), 1)})
+                rows.append(
+                    {
+                        "task": task,
+                        "fallback_phases": ", ".join(fallbacks) or "none",
+                        "same_episodes": bool((a["kept"].to_numpy() == b["kept"].to_numpy()).all()),
+                        "phase_gated": round(a["success"].mean(), 1),
+                        "thresholded": round(b["success"].mean(), 1),
+                    }
+                )
         if rows:
-            texts.append(write_table(results, "threshold", pd.DataFrame(rows), f"Threshold ({cfg.threshold:.0%}) against plain phase-gating"))
+            texts.append(
+                write_table(
+                    results,
+                    "threshold",
+                    pd.DataFrame(rows),
+                    f"Threshold ({cfg.threshold:.0%}) against plain phase-gating",
+                )
+            )
 
     if "total_s" in frame:
-        texts.append(write_table(results, "timing", timing_frame(frame), "Where a cell's time goes",
-                            "Per kind of cell: minutes per cell (one worker), the share of it in training, "
-                            "simulator steps, policy inference and the rest (evaluation overhead, curation); "
-                            "summed from each cell's own timers, so process start-up and waiting are not in it."))
+        texts.append(
+            write_table(
+                results,
+                "timing",
+                timing_frame(frame),
+                "Where a cell's time goes",
+                "Per kind of cell: minutes per cell (one worker), the share of it in training, "
+                "simulator steps, policy inference and the rest (evaluation overhead, curation); "
+                "summed from each cell's own timers, so process start-up and waiting are not in it.",
+            )
+        )
 
     # Cells written from another cell's result (same_work_as) were not run: their time
     # is that cell's, counted once.
@@ -321,19 +465,27 @@ def write_tables(cfg: ExperimentConfig, results: Path, cells: dict, selections: 
     # from before stack keys), beside the versions of the process that wrote the tables.
     stacks = {json.dumps(r.get("payload", {}).get("stack"), sort_keys=True) for r in cells.values()}
     cell_stack = json.loads(stacks.pop()) if len(stacks) == 1 else "mixed"
-    summary = {"experiment": cfg.name, "timing": timing, "versions": versions(), "cell_stack": cell_stack,
-               "command": f"phasecure reproduce --config={cfg.name}"}
+    summary = {
+        "experiment": cfg.name,
+        "timing": timing,
+        "versions": versions(),
+        "cell_stack": cell_stack,
+        "command": f"phasecure reproduce --config={cfg.name}",
+    }
     atomic_write_text(results / "summary.json", json.dumps(summary, indent=2) + "\n")
-    header = (f"# {cfg.name}\n\nReproduce: `{summary['command']}` (resumes; `--tables_only=true` rewrites these "
-              "tables from the cells finished so far). Cells ran on: "
-              + (describe_stack(cell_stack) if cell_stack != "mixed" else "several stacks")
-              + ". Tables written with: "
-              + ", ".join(f"{k} {v}" for k, v in summary["versions"].items()) + ".\n\n"
-              f"Wall time {wall_seconds / 60:.1f} min for {timing['cells']} cells ({timing['cells_run']} run, the rest the "
-              f"same work as a run cell); summed over the cells run: training "
-              f"{timing['train_seconds'] / 60:.1f} min, evaluation {timing['eval_seconds'] / 60:.1f} min (simulator "
-              f"steps {timing['sim_seconds'] / 60:.1f} min, policy {timing['policy_seconds'] / 60:.1f} min, "
-              f"{timing['env_steps']} steps).\n\n")
+    header = (
+        f"# {cfg.name}\n\nReproduce: `{summary['command']}` (resumes; `--tables_only=true` rewrites these "
+        "tables from the cells finished so far). Cells ran on: "
+        + (describe_stack(cell_stack) if cell_stack != "mixed" else "several stacks")
+        + ". Tables written with: "
+        + ", ".join(f"{k} {v}" for k, v in summary["versions"].items())
+        + ".\n\n"
+        f"Wall time {wall_seconds / 60:.1f} min for {timing['cells']} cells ({timing['cells_run']} run, the rest the "
+        f"same work as a run cell); summed over the cells run: training "
+        f"{timing['train_seconds'] / 60:.1f} min, evaluation {timing['eval_seconds'] / 60:.1f} min (simulator "
+        f"steps {timing['sim_seconds'] / 60:.1f} min, policy {timing['policy_seconds'] / 60:.1f} min, "
+        f"{timing['env_steps']} steps).\n\n"
+    )
     atomic_write_text(results / "README.md", header + "\n".join(texts))
     _plot(results, runs, cfg, conditions)
     return summary
@@ -349,7 +501,9 @@ def _plot(results: Path, runs: pd.DataFrame, cfg: ExperimentConfig, conditions: 
     for ax, task in zip(axes[0], cfg.tasks):
         sub = runs[runs.task == task]
         means = [sub[sub.condition == c]["success"].mean() for c in conditions]
-        stds = [sub[sub.condition == c]["success"].std(ddof=1) if (sub.condition == c).sum() > 1 else 0 for c in conditions]
+        stds = [
+            sub[sub.condition == c]["success"].std(ddof=1) if (sub.condition == c).sum() > 1 else 0 for c in conditions
+        ]
         ax.bar(range(len(conditions)), means, yerr=stds, capsize=3)
         for i, c in enumerate(conditions):
             ax.scatter([i] * (sub.condition == c).sum(), sub[sub.condition == c]["success"], color="k", s=8, zorder=3)
@@ -374,8 +528,10 @@ def _plot_paired(results: Path, paired: pd.DataFrame) -> None:
     fig, ax = plt.subplots(figsize=(7, 0.45 * len(labels) + 1.2))
     for j, task in enumerate(tasks):
         sub = paired[paired["task"] == task]
-        y = [labels.index(f"{a} - {b}") + (j - (len(tasks) - 1) / 2) * 0.8 / max(len(tasks), 1)
-             for a, b in zip(sub["a"], sub["b"])]
+        y = [
+            labels.index(f"{a} - {b}") + (j - (len(tasks) - 1) / 2) * 0.8 / max(len(tasks), 1)
+            for a, b in zip(sub["a"], sub["b"])
+        ]
         x = sub["mean_a_minus_b"].to_numpy()
         err = [x - sub["ci_low"].to_numpy(), sub["ci_high"].to_numpy() - x]
         ax.errorbar(x, y, xerr=err, fmt="o", ms=4, capsize=2, label=task)

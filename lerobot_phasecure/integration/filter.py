@@ -22,12 +22,12 @@ Supported: LeRobot 0.7.x (`SUPPORTED_LEROBOT`, the same range as the package's
 dependency). On any other version `install()` raises with the reason and what to install.
 """
 
-
 import json
 import logging
 from dataclasses import dataclass
 from pathlib import Path
 
+from lerobot_phasecure.engine import settings
 from lerobot_phasecure.engine.phases import PHASE_KEY
 
 # The LeRobot releases this package is written against and tested on, as a PEP 440
@@ -96,7 +96,9 @@ def kept_episode_stats(root: str | Path, episodes: list[int]) -> dict:
                 stats.setdefault(key, {})[stat] = np.asarray(data[col][row], dtype=np.float64)
             per_episode.append(stats)
     if len(per_episode) != len(wanted):
-        raise FilterError(f"Per-episode statistics were found for {len(per_episode)} of {len(wanted)} kept episodes in {root}.")
+        raise FilterError(
+            f"Per-episode statistics were found for {len(per_episode)} of {len(wanted)} kept episodes in {root}."
+        )
     return aggregate_stats(per_episode)
 
 
@@ -149,7 +151,9 @@ def resolve(cfg) -> list[int] | None:
         root = resolve_root(_dataset_location(cfg))
         episodes = source_episodes(cfg, int(read_info(root)["total_episodes"]))
         if episodes is not None and not episodes:
-            raise FilterError("--dataset.filter: --dataset.episodes / --dataset.exclude_episodes leave no episode to rank.")
+            raise FilterError(
+                "--dataset.filter: --dataset.episodes / --dataset.exclude_episodes leave no episode to rank."
+            )
         cfg.filter_source_episodes = None if episodes is None else list(episodes)
         result = curate(
             root,
@@ -170,7 +174,10 @@ def resolve(cfg) -> list[int] | None:
     except (CurationConfigError, DatasetError) as err:
         raise FilterError(f"--dataset.filter: {err}") from None
     logging.info(
-        "phasecure filter %s kept %d of %d episodes", cfg.filter, len(result.kept_episodes), result.settings["num_episodes"]
+        "phasecure filter %s kept %d of %d episodes",
+        cfg.filter,
+        len(result.kept_episodes),
+        result.settings["num_episodes"],
     )
     return result.kept_episodes
 
@@ -185,10 +192,10 @@ def _make_filtered_config_class():
         # phase_gated (a metric per phase).
         filter: str = "none"
         # Fraction of episodes the filter keeps, in (0, 1].
-        filter_keep: float = 0.75
-        # Metric of the global and uniform filters (and the fallback of a thresholded
-        # phase_gated): gripper_timing, isolation_forest, knn_distance, smoothness,
-        # action_entropy, trajectory_alignment or episode_length.
+        filter_keep: float = settings.KEEP_FRACTION
+        # Metric of the global and uniform filters (default gripper_timing, as for curate
+        # and phasecure; a selection's uniform metric for a thresholded phase_gated): a name
+        # of lerobot_phasecure.engine.metrics.metric_names().
         filter_metric: str | None = None
         # phase_gated: a selection file written by the experiments' sweep, or inline JSON
         # such as '{"PREGRASP": "isolation_forest", ...}'.
@@ -197,10 +204,10 @@ def _make_filtered_config_class():
         filter_threshold: float | None = None
         # How per-phase ranks combine: mean, worst_phase or weighted (by each phase's
         # label-free score separation).
-        filter_aggregate: str = "mean"
+        filter_aggregate: str = settings.AGGREGATE
         # Features the filter reads (defaults match the LIBERO testbed and most datasets).
-        filter_state_key: str = "observation.state"
-        filter_action_key: str = "action"
+        filter_state_key: str = settings.STATE_KEY
+        filter_action_key: str = settings.ACTION_KEY
         filter_phase_key: str | None = PHASE_KEY
         # Gripper channel of the state, by index or name (default: the first channel whose
         # name contains "gripper"), e.g. "gripper.pos" on an SO-101 or an index on a robot
@@ -221,7 +228,9 @@ def _make_filtered_config_class():
             if self.filter == "none":
                 return
             if self.streaming:
-                raise FilterError("--dataset.filter needs a map-style dataset; it does not work with --dataset.streaming=true.")
+                raise FilterError(
+                    "--dataset.filter needs a map-style dataset; it does not work with --dataset.streaming=true."
+                )
             if self.filter_kept_episodes is not None:
                 # Resolved before (a resumed run): train on exactly those episodes again.
                 self.episodes = list(self.filter_kept_episodes)

@@ -1,6 +1,6 @@
 """The LIBERO testbed: where the demonstrations come from and where policies are tested.
 
-- `config`: task configs (`configs/tasks/*.json`), validated before any simulation.
+- `config`: task configs (`lerobot_phasecure/configs/tasks/*.json`), validated before any simulation.
 - `libero_setup`: imports LIBERO with its configuration in a private temporary folder.
 - `env`: the state-only environment, 4-D action (xyz delta + gripper), named channels.
 - `tracker`: the online phase tracker, reading only the policy's observation.

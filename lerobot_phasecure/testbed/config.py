@@ -1,4 +1,4 @@
-"""Task configurations: one JSON file per task under `configs/tasks/`.
+"""Task configurations: one JSON file per task under `lerobot_phasecure/configs/tasks/`.
 
 A task is a LIBERO pick-and-place problem plus the geometry and timing the scripted expert
 needs. Adding a task means writing one more JSON file; nothing in the code names a task.
@@ -12,8 +12,8 @@ import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
-# configs/tasks/ at the repository root (this file is lerobot_phasecure/testbed/config.py).
-TASKS_DIR = Path(__file__).resolve().parents[2] / "configs" / "tasks"
+# lerobot_phasecure/configs/tasks/, shipped in the package (this file is lerobot_phasecure/testbed/config.py).
+TASKS_DIR = Path(__file__).resolve().parents[1] / "configs" / "tasks"
 
 
 class TaskConfigError(ValueError):
@@ -143,12 +143,12 @@ def validate_task(raw: dict, where: str = "task config") -> TaskConfig:
 
 
 def available_tasks() -> list[str]:
-    """Names of the task configs in `configs/tasks/`."""
+    """Names of the task configs in `lerobot_phasecure/configs/tasks/`."""
     return sorted(p.stem for p in TASKS_DIR.glob("*.json"))
 
 
 def load_task(name_or_path: str | Path) -> TaskConfig:
-    """Load and validate a task config by name (a file stem in `configs/tasks/`) or path."""
+    """Load and validate a task config by name (a file stem in `lerobot_phasecure/configs/tasks/`) or path."""
     path = Path(name_or_path)
     if path.suffix != ".json":
         path = TASKS_DIR / f"{name_or_path}.json"

@@ -38,7 +38,11 @@ def make_defect(name: str, task: TaskConfig, **params) -> Defect:
     cls = DEFECTS[name]
     defect = cls(task)
     for key, value in params.items():
-        if key.startswith("_") or not isinstance(getattr(cls, key, None), (int, float)) or isinstance(getattr(cls, key), bool):
+        if (
+            key.startswith("_")
+            or not isinstance(getattr(cls, key, None), (int, float))
+            or isinstance(getattr(cls, key), bool)
+        ):
             known = sorted(k for k, v in vars(cls).items() if not k.startswith("_") and isinstance(v, float))
             raise ValueError(f"Defect {name!r} has no parameter {key!r}; its parameters are {known}.")
         setattr(defect, key, value)

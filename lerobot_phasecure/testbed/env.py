@@ -161,7 +161,9 @@ class LiberoPickPlaceEnv:
             RuntimeError: when no valid placement is found in `_MAX_REDRAWS` draws.
         """
         for redraw in range(_MAX_REDRAWS):
-            draw_seed = int(seed) if redraw == 0 else int(np.random.SeedSequence([int(seed), redraw]).generate_state(1)[0])
+            draw_seed = (
+                int(seed) if redraw == 0 else int(np.random.SeedSequence([int(seed), redraw]).generate_state(1)[0])
+            )
             obs = self._reset_once(draw_seed)
             if self._placement_ok(obs):
                 self.reset_redraws = redraw

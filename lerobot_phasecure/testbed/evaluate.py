@@ -142,7 +142,9 @@ def evaluate(
             bar.update()
     else:
         ctx = mp.get_context("spawn")  # MuJoCo state must not be shared through fork
-        with ctx.Pool(min(num_workers, num_rollouts), initializer=_init_worker, initargs=(task, policy_factory)) as pool:
+        with ctx.Pool(
+            min(num_workers, num_rollouts), initializer=_init_worker, initargs=(task, policy_factory)
+        ) as pool:
             for out in pool.imap_unordered(_rollout, jobs):
                 outcomes.append(out)
                 bar.update()
@@ -197,7 +199,7 @@ def checkpoint_factory(path: str, device: str = "cpu"):
 class EvalConfig:
     """Options of `phasecure eval`."""
 
-    # Task config name (a stem of configs/tasks/*.json) or path to a config file.
+    # Task config name (a stem of lerobot_phasecure/configs/tasks/*.json) or path to a config file.
     task: str = "libero_object_0"
     # Which policy to roll out: "checkpoint" (a saved phase_mlp policy, see --checkpoint)
     # or "expert" (the scripted expert: the evaluator's own check).

@@ -22,13 +22,14 @@ from pathlib import Path
 import draccus
 import numpy as np
 
+from lerobot_phasecure.engine.diagnostics import write_ground_truth
+from lerobot_phasecure.engine.io import atomic_directory
 from lerobot_phasecure.engine.phases import PHASE_KEY
 from lerobot_phasecure.testbed.config import TaskConfig, load_task, task_to_dict
 from lerobot_phasecure.testbed.defects import DEFECTS, DefectivePolicy, make_defect
 from lerobot_phasecure.testbed.env import ACTION_NAMES, STATE_NAMES
 from lerobot_phasecure.testbed.seeds import demo_seed
 
-GROUND_TRUTH_FILE = "phasecure_ground_truth.json"
 DEFAULT_TASKS = ["libero_object_0", "libero_spatial_0", "libero_goal_8"]
 
 
@@ -36,7 +37,7 @@ DEFAULT_TASKS = ["libero_object_0", "libero_spatial_0", "libero_goal_8"]
 class GenerateConfig:
     """Options of `phasecure generate`: one contaminated dataset per task."""
 
-    # Task config names (stems of configs/tasks/*.json) or paths to config files; one
+    # Task config names (stems of lerobot_phasecure/configs/tasks/*.json) or paths to config files; one
     # dataset is written per task.
     tasks: list[str] = field(default_factory=lambda: list(DEFAULT_TASKS))
     # Folder that receives one dataset folder per task, named after the task.
@@ -85,9 +86,7 @@ def dataset_features() -> dict:
 def episode_plan(num_episodes: int, num_defective: int, seed: int) -> list[bool]:
     """Which episode indices are defective: `num_defective` of `num_episodes`, shuffled by `seed`."""
     if not 0 <= num_defective <= num_episodes:
-        raise ValueError(
-            f"num_defective={num_defective} must lie between 0 and num_episodes={num_episodes}."
-        )
+        raise ValueError(f"num_defective={num_defective} must lie between 0 and num_episodes={num_episodes}.")
     flags = np.array([True] * num_defective + [False] * (num_episodes - num_defective))
     return [bool(f) for f in np.random.default_rng([seed, 0]).permutation(flags)]
 
@@ -126,7 +125,9 @@ def simulate_demo(
         policy = ScriptedExpert(task)
         gt = {"episode_index": episode_index, "defective": defective, "defect": None, "release_fraction": None}
         if defective:
-            policy = DefectivePolicy(policy, make_defect(defect, task), np.random.default_rng([seed, episode_index, attempt]))
+            policy = DefectivePolicy(
+                policy, make_defect(defect, task), np.random.default_rng([seed, episode_index, attempt])
+            )
         noise = np.random.default_rng([seed, episode_index, attempt, 1])
         ep = run_episode(env, policy, reset_seed, stop_on_success=False, stop_when_done=True,
                          action_noise=action_noise, noise_rng=noise)  # fmt: skip
@@ -138,7 +139,13 @@ def simulate_demo(
         if ok:
             if defective:
                 gt.update(defect=defect, **policy.defect.ground_truth())
-            gt.update(success=bool(ep.success), seed=reset_seed, placement_redraws=env.reset_redraws, rejected_seeds=rejected, length=len(ep))
+            gt.update(
+                success=bool(ep.success),
+                seed=reset_seed,
+                placement_redraws=env.reset_redraws,
+                rejected_seeds=rejected,
+                length=len(ep),
+            )
             return ep, gt
         rejected.append(reset_seed)
     kind = "defective episode still succeeded" if defective else "clean expert episode failed"
@@ -148,8 +155,14 @@ def simulate_demo(
     )
 
 
-def check_demo(task: TaskConfig | str, episode_index: int, defective: bool, defect: str = "early_release", seed: int = 0,
-               defect_params: dict | None = None) -> dict:
+def check_demo(
+    task: TaskConfig | str,
+    episode_index: int,
+    defective: bool,
+    defect: str = "early_release",
+    seed: int = 0,
+    defect_params: dict | None = None,
+) -> dict:
     """Simulate one demonstration on its first reset seed and report what the gates check.
 
     Returns a dict: success (LIBERO's check held at any step), success_at_end, finished
@@ -167,9 +180,12 @@ def check_demo(task: TaskConfig | str, episode_index: int, defective: bool, defe
     task = load_task(task) if isinstance(task, str) else task
     policy = ScriptedExpert(task)
     if defective:
-        policy = DefectivePolicy(policy, make_defect(defect, task, **(defect_params or {})),
-                                 np.random.default_rng([seed, episode_index, 0]))
-    ep = run_episode(_env_for(task), policy, demo_seed(seed, episode_index, 0), stop_on_success=False, stop_when_done=True)
+        policy = DefectivePolicy(
+            policy, make_defect(defect, task, **(defect_params or {})), np.random.default_rng([seed, episode_index, 0])
+        )
+    ep = run_episode(
+        _env_for(task), policy, demo_seed(seed, episode_index, 0), stop_on_success=False, stop_when_done=True
+    )
     tracker = PhaseTracker(task)
     replay = [int(tracker.update(s)[0]) for s in ep.state]
     return {
@@ -257,8 +273,8 @@ def simulate_all(task: TaskConfig, cfg: GenerateConfig, work: Path) -> None:
 def assemble_dataset(task: TaskConfig, cfg: GenerateConfig, work: Path, root: Path) -> Path:
     """Write the LeRobotDataset of `task` from the episode files in `work`; return its root.
 
-    The dataset is written to a temporary sibling folder and moved to `root` at the end,
-    so `root` never holds a half-written dataset.
+    The dataset is written to a staging folder beside `root` and moved into place in one
+    rename (`io.atomic_directory`), so `root` never holds a half-written dataset.
     """
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
     import datasets
@@ -269,46 +285,41 @@ def assemble_dataset(task: TaskConfig, cfg: GenerateConfig, work: Path, root: Pa
 
     with np.load(_episode_file(work, 0)) as first:
         fps = int(first["fps"])
-    for stale in root.parent.glob(f".{root.name}.tmp*"):  # left by a run killed while writing
-        shutil.rmtree(stale, ignore_errors=True)
-    tmp = root.parent / f".{root.name}.tmp{os.getpid()}"
-    dataset = LeRobotDataset.create(
-        repo_id=f"{cfg.repo_id_prefix}/{task.name}",
-        fps=fps,
-        features=dataset_features(),
-        root=tmp,
-        robot_type="panda",
-        use_videos=False,
-    )
-    episodes = []
-    for i in tqdm(range(cfg.num_episodes), desc=f"write {task.name}", disable=not cfg.progress, unit="ep"):
-        with np.load(_episode_file(work, i)) as data:
-            state, phase, action = data["state"], data["phase"], data["action"]
-            gt = json.loads(str(data["ground_truth"]))
-        for t in range(len(phase)):
-            dataset.add_frame(
-                {
-                    "observation.state": state[t],
-                    PHASE_KEY: phase[t : t + 1],
-                    "action": action[t],
-                    "task": task.language,
-                }
-            )
-        dataset.save_episode()
-        episodes.append(gt)
-    dataset.finalize()
-    truth = {
-        "task": task.name,
-        "defect": cfg.defect,
-        "seed": cfg.seed,
-        "num_defective": cfg.num_defective,
-        "action_noise": cfg.action_noise,
-        "episodes": episodes,
-    }
-    (tmp / GROUND_TRUTH_FILE).write_text(json.dumps(truth, indent=1))
-    if root.exists():
-        shutil.rmtree(root)
-    os.replace(tmp, root)
+    with atomic_directory(root) as staging:
+        dataset = LeRobotDataset.create(
+            repo_id=f"{cfg.repo_id_prefix}/{task.name}",
+            fps=fps,
+            features=dataset_features(),
+            root=staging,
+            robot_type="panda",
+            use_videos=False,
+        )
+        episodes = []
+        for i in tqdm(range(cfg.num_episodes), desc=f"write {task.name}", disable=not cfg.progress, unit="ep"):
+            with np.load(_episode_file(work, i)) as data:
+                state, phase, action = data["state"], data["phase"], data["action"]
+                gt = json.loads(str(data["ground_truth"]))
+            for t in range(len(phase)):
+                dataset.add_frame(
+                    {
+                        "observation.state": state[t],
+                        PHASE_KEY: phase[t : t + 1],
+                        "action": action[t],
+                        "task": task.language,
+                    }
+                )
+            dataset.save_episode()
+            episodes.append(gt)
+        dataset.finalize()
+        write_ground_truth(
+            staging,
+            episodes,
+            task=task.name,
+            defect=cfg.defect,
+            seed=cfg.seed,
+            num_defective=cfg.num_defective,
+            action_noise=cfg.action_noise,
+        )
     return root
 
 

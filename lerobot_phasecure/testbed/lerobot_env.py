@@ -50,7 +50,7 @@ class TestbedGymEnv(gym.Env):
     """One testbed task as a gymnasium environment with the online phase tracker inside.
 
     Args:
-        task: a testbed task config name (`configs/tasks/NAME.json`) or path.
+        task: a testbed task config name (`lerobot_phasecure/configs/tasks/NAME.json`) or path.
         episode_length: step limit; None means the task's horizon.
     """
 
@@ -157,7 +157,7 @@ class PhasecureLiberoEnvConfig(EnvConfig):
     """A testbed task (LIBERO pick-and-place, state-only) for `lerobot-eval`.
 
     Args:
-        task: testbed task config name, e.g. "libero_object_0" (see configs/tasks/).
+        task: testbed task config name, e.g. "libero_object_0" (see lerobot_phasecure/configs/tasks/).
         fps: control frequency of the simulation (LIBERO's default, 20 Hz).
         episode_length: step limit per rollout; None means the task's horizon.
     """

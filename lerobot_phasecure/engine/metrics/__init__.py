@@ -61,7 +61,9 @@ def register_metric(cls: type[Metric]) -> type[Metric]:
         raise ValueError(f"{cls.__name__}.name must be an identifier naming the metric, not {cls.name!r}.")
     known = METRICS.get(cls.name)
     if known is not None and known is not cls:
-        raise ValueError(f"A metric named {cls.name!r} is already registered ({known.__module__}.{known.__qualname__}).")
+        raise ValueError(
+            f"A metric named {cls.name!r} is already registered ({known.__module__}.{known.__qualname__})."
+        )
     METRICS[cls.name] = cls
     return cls
 

@@ -35,7 +35,11 @@ class GripperTiming(Metric):
         g = _gripper(segments)
         valid = segments.valid
         ctx = segments.context
-        closed = gripper_closed(g, ctx.gripper_open, ctx.gripper_span, ctx.gripper_hold) if ctx.gripper_span > 1e-9 else np.zeros_like(g, bool)
+        closed = (
+            gripper_closed(g, ctx.gripper_open, ctx.gripper_span, ctx.gripper_hold)
+            if ctx.gripper_span > 1e-9
+            else np.zeros_like(g, bool)
+        )
         closed &= valid
         if self.chatter_frames > 1:
             structure = np.ones((1, self.chatter_frames), dtype=bool)

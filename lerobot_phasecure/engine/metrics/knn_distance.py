@@ -21,10 +21,9 @@ class KNNDistance(Metric):
     name = "knn_distance"
     fitted = True
 
-    def __init__(self, k: int = 5, components: int = 16, random_state: int = 0):
+    def __init__(self, k: int = 5, components: int = 16):
         self.k = k
         self.components = components
-        self.random_state = random_state
 
     def describe(self, segments: Segments) -> np.ndarray:
         return trajectory_features(segments)

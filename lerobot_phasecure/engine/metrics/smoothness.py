@@ -84,7 +84,9 @@ def sparc(speed: np.ndarray, fs: float, fc: float = CUTOFF_HZ, amp_th: float = A
     return float(_arc_length(spectrum[None, :], freqs, fc, amp_th)[0])
 
 
-def sparc_batch(speed: np.ndarray, length: np.ndarray, fs: float, fc: float = CUTOFF_HZ, amp_th: float = AMPLITUDE_THRESHOLD) -> np.ndarray:
+def sparc_batch(
+    speed: np.ndarray, length: np.ndarray, fs: float, fc: float = CUTOFF_HZ, amp_th: float = AMPLITUDE_THRESHOLD
+) -> np.ndarray:
     """`sparc` of each row of a left-aligned, zero-padded (E, L) batch of speed profiles.
 
     Rows are grouped by FFT length (a power of two, so few groups) and transformed together.

@@ -146,7 +146,9 @@ class PhaseMLPConfig(PreTrainedConfig):
             raise ValueError(f"state_keys names features the dataset lacks: {missing}; it has: {have}.")
         self.state_dim
         if ACTION not in outputs:
-            raise ValueError(f"phase_mlp needs an {ACTION!r} output feature; the dataset has: {sorted(outputs) or 'none'}.")
+            raise ValueError(
+                f"phase_mlp needs an {ACTION!r} output feature; the dataset has: {sorted(outputs) or 'none'}."
+            )
         if len(outputs[ACTION].shape) != 1:
             raise ValueError(f"phase_mlp predicts a flat action vector; 'action' has shape {outputs[ACTION].shape}.")
 

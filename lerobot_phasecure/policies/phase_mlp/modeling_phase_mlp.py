@@ -56,7 +56,14 @@ class PhaseMLPPolicy(PreTrainedPolicy):
         self.reset()
 
     @classmethod
-    def from_pretrained(cls, pretrained_name_or_path: str | Path, *, config: PreTrainedConfig | None = None, strict: bool = True, **kwargs):
+    def from_pretrained(
+        cls,
+        pretrained_name_or_path: str | Path,
+        *,
+        config: PreTrainedConfig | None = None,
+        strict: bool = True,
+        **kwargs,
+    ):
         """Load a `phase_mlp` checkpoint; raise ValueError if the checkpoint holds another policy type.
 
         Unlike LeRobot's default, missing or unexpected weights are an error (`strict=True`).

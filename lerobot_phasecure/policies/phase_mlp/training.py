@@ -269,7 +269,12 @@ def train_policy(
         (Path(output_dir) / SUMMARY_FILENAME).write_text(json.dumps(summary, indent=2))
         logger.info(
             "trained phase_mlp on %d episodes (%d frames), %d steps in %.1f s, final loss %.4g -> %s",
-            len(kept), num_frames, steps, trained_s, epoch_losses[-1], out,
+            len(kept),
+            num_frames,
+            steps,
+            trained_s,
+            epoch_losses[-1],
+            out,
         )
         return out
     finally:
