@@ -242,6 +242,22 @@ def _data_files(root: Path) -> list[Path]:
     return files
 
 
+def read_frames(root: Path, columns: list[str], episodes=None) -> tuple[pa.Table, set[int]]:
+    """The `columns` of the frames of `episodes` (every episode when None) from the dataset's
+    data parquet files, read columnar and filtered file by file, unsorted; and the episode
+    indices the files hold (only collected when `episodes` is given)."""
+    tables = []
+    available: set[int] = set()
+    wanted = None if episodes is None else pa.array(sorted({int(e) for e in episodes}), pa.int64())
+    for path in _data_files(root):
+        table = pq.read_table(path, columns=columns)
+        if wanted is not None:
+            available.update(pc.unique(table["episode_index"]).to_pylist())
+            table = table.filter(pc.is_in(table["episode_index"], value_set=wanted))
+        tables.append(table)
+    return pa.concat_tables(tables), available
+
+
 def load_episodes(
     dataset: str | Path,
     *,
@@ -285,15 +301,7 @@ def load_episodes(
     grip = grip_index if grip_source == "state" else None
 
     columns = ["episode_index", "frame_index", state_key, action_key] + ([phase_key] if use_labels else [])
-    tables = []
-    available: set[int] = set()
-    for path in _data_files(root):
-        table = pq.read_table(path, columns=columns)
-        if episodes is not None:
-            available.update(pc.unique(table["episode_index"]).to_pylist())
-            table = table.filter(pc.is_in(table["episode_index"], value_set=pa.array(episodes, pa.int64())))
-        tables.append(table)
-    table = pa.concat_tables(tables)
+    table, available = read_frames(root, columns, episodes)
     if table.num_rows == 0:
         raise DatasetError(f"{root} has no frames{' for episodes ' + str(episodes) if episodes else ''}.")
     table = table.sort_by([("episode_index", "ascending"), ("frame_index", "ascending")])

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from lerobot_phasecure.engine.metrics.base import Metric, Segments, described_rows, nan_rows
+from lerobot_phasecure.engine.metrics.features import Standardizer
 
 POINTS = 32
 
@@ -26,14 +27,11 @@ class TrajectoryAlignment(Metric):
 
     def fit(self, descriptions: np.ndarray) -> "TrajectoryAlignment":
         path = descriptions[described_rows(descriptions)].reshape(-1, self.points, descriptions.shape[1] // self.points)
-        flat = path.reshape(-1, path.shape[2])
-        self.mean_ = flat.mean(axis=0)
-        std = flat.std(axis=0)
-        self.scale_ = np.where(std > 1e-12, std, 1.0)
-        self.median_ = np.median((path - self.mean_) / self.scale_, axis=0)
+        self.scaler_ = Standardizer().fit(path.reshape(-1, path.shape[2]))
+        self.median_ = np.median(self.scaler_.transform(path), axis=0)
         return self
 
     def score_described(self, descriptions: np.ndarray) -> np.ndarray:
         path = descriptions.reshape(len(descriptions), self.points, -1)
-        z = (path - self.mean_) / self.scale_
+        z = self.scaler_.transform(path)
         return -np.sqrt(((z - self.median_[None]) ** 2).mean(axis=(1, 2)))

@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from lerobot_phasecure.engine.episodes import column_to_numpy
+from lerobot_phasecure.engine.episodes import column_to_numpy, read_frames
 from lerobot_phasecure.engine.phases import PHASE_NAMES
 
 logger = logging.getLogger(__name__)
@@ -66,9 +66,6 @@ def load_frames(
     Raises:
         TrainingDataError: a requested key or episode is not in the dataset.
     """
-    import pyarrow.compute as pc
-    import pyarrow.parquet as pq
-
     root = Path(dataset_root)
     info = _read_info(root)
     missing = [key for key in keys if key not in info["features"]]
@@ -76,26 +73,21 @@ def load_frames(
         raise TrainingDataError(
             f"Dataset {root} lacks the feature(s) {missing} the policy needs; it has {sorted(info['features'])}."
         )
-    files = sorted((root / "data").glob("*/*.parquet"))
-    if not files:
+    if not sorted((root / "data").glob("**/*.parquet")):
         raise TrainingDataError(f"Dataset {root} has no data files under {root / 'data'}.")
     columns = [*dict.fromkeys([*keys, "episode_index", "index"])]
-    tables = [pq.read_table(f, columns=columns) for f in files]
-    import pyarrow as pa
-
-    table = pa.concat_tables(tables)
+    if episodes is not None and len(list(episodes)) == 0:
+        raise TrainingDataError("The episode list is empty: nothing to train on.")
+    table, available = read_frames(root, columns, episodes)
     if episodes is not None:
         wanted = np.unique(np.asarray(list(episodes), dtype=np.int64))
-        present = np.unique(table.column("episode_index").to_numpy())
+        present = np.asarray(sorted(available), dtype=np.int64)
         absent = np.setdiff1d(wanted, present)
         if absent.size:
             raise TrainingDataError(
                 f"Episode(s) {absent.tolist()[:10]} are not in dataset {root} (it has episodes "
                 f"{int(present.min())}..{int(present.max())}, {present.size} in all)."
             )
-        if wanted.size == 0:
-            raise TrainingDataError("The episode list is empty: nothing to train on.")
-        table = table.filter(pc.is_in(table.column("episode_index"), value_set=pa.array(wanted)))
     table = table.sort_by("index")
     # Copies, so that the arrays are writable and torch can share them.
     frames = {key: column_to_numpy(table.column(key)).copy() for key in keys}
