@@ -139,9 +139,8 @@ class RayExecutor:
         if not ray.is_initialized():
             # Ray starts its workers at niceness 15, below everything else on the machine; on a
             # machine that is also doing other work (a CI runner, a workstation) the local
-            # instance's cells then get a few percent of a core (measured beside a two-process
-            # job: one smoke cell 379 s, 16 s with this setting). A local instance runs its cells at the
-            # local executor's priority; a cluster keeps its own setting.
+            # instance's cells then starve. A local instance runs its cells at the local
+            # executor's priority; a cluster keeps its own setting.
             local = {"num_cpus": workers, "runtime_env": {"env_vars": {"RAY_worker_niceness": "0"}}}
             ray.init(address=address, log_to_driver=False, include_dashboard=False, **({} if address else local))
         self.ray = ray

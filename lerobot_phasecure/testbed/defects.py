@@ -184,9 +184,8 @@ class DriftHesitantGrasp(Defect):
       (a fraction between `hesitate_low` and `hesitate_high` of it) the gripper command
       flickers between half-closed and open, so the fingers close while the arm already rises.
 
-    Neither part alone reliably fails (measured on libero_object_0, 8 demonstrations each:
-    the drift alone succeeded 5 times, the hesitation alone 8 times); together they failed
-    all 8 (tests/test_testbed_defects.py checks the parts and the whole).
+    Neither part alone reliably fails; together they do (results/REPORT.md gives the probe;
+    tests/test_testbed_defects.py checks the parts and the whole).
 
     Ground truth: `drift`, `drift_direction` (radians) and `hesitation` (frames).
     """

@@ -183,9 +183,8 @@ def _load_checkpoint(path: str, device: str):
 
     from lerobot_phasecure.testbed.checkpoint_policy import CheckpointPolicy
 
-    # One frame at a time is far too little work for intra-op threads: with two threads
-    # on a busy 2-core machine a step took 2.7-7.8 ms against 0.22 ms with one, and the
-    # actions were bitwise equal (measured on a trained checkpoint, 300 frames).
+    # One frame at a time is far too little work for intra-op threads: a second thread only
+    # adds contention on a busy machine, and the actions are bitwise equal with one.
     torch.set_num_threads(1)
     return CheckpointPolicy(path, device=device)
 

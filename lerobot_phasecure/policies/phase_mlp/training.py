@@ -163,7 +163,7 @@ def train_policy(
             as in lerobot-train (`drop_last=False`).
         num_threads: torch CPU threads for the duration of training (None: leave as is).
             Default 1: this small MLP gains little from a second thread, and on a shared
-            2-core machine 2 threads measured 10-50x slower per step than 1 under contention.
+            machine a second thread contends with the other jobs for every step.
         policy_overrides: PhaseMLPConfig fields to change (e.g. {"hidden_dims": [128, 128]}).
 
     Returns:
@@ -185,9 +185,9 @@ def train_policy(
     if num_threads is not None:
         torch.set_num_threads(num_threads)
     # As the fit converges, Adam's state and the gradients fall into float32's subnormal
-    # range, where CPU arithmetic is slow: measured 2.2 ms/step at epoch 0 rising to 13.7 ms
-    # by epoch 55 (300 epochs: 403 s instead of ~50 s). Flushing subnormals to zero keeps
-    # every step at the epoch-0 cost; values below 1e-38 do not change the fit.
+    # range, where CPU arithmetic is many times slower (results/REPORT.md, training speed).
+    # Flushing subnormals to zero keeps every step at the first epoch's cost; values below
+    # 1e-38 do not change the fit.
     flush_supported = torch.set_flush_denormal(True)
     try:
         root = Path(dataset_root)
