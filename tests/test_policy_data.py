@@ -1,7 +1,9 @@
 """The synthetic testbed-schema dataset of `helpers.make_synthetic_dataset`."""
 
 import numpy as np
-from helpers import NUM_PHASES, PHASE_FRAMES, make_synthetic_dataset
+from helpers import PHASE_FRAMES, make_synthetic_dataset
+
+from lerobot_phasecure.engine.phases import NUM_PHASES
 
 
 def test_synthetic_dataset_has_the_testbed_schema(tmp_path):
