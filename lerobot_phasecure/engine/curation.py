@@ -33,9 +33,11 @@ from lerobot_phasecure.engine.metrics import (
 from lerobot_phasecure.engine.phases import Phase
 from lerobot_phasecure.engine.separation import separation
 from lerobot_phasecure.engine.strategies import (
+    AUTO,
     CurationConfigError,
     Selection,
     aggregate_ranks,
+    auto_keep_count,
     check_keep_fraction,
     keep_count,
     make_plan,
@@ -148,7 +150,7 @@ def curate(
     threshold: float | None = None,
     phase_success: dict[str, float] | None = None,
     aggregate: str = defaults.AGGREGATE,
-    keep_fraction: float = defaults.KEEP_FRACTION,
+    keep_fraction: float | str = defaults.KEEP_FRACTION,
     keep: int | None = None,
     phase: str | None = None,
     state_key: str = DEFAULT_STATE_KEY,
@@ -176,7 +178,9 @@ def curate(
             `metric` instead of their selected metric.
         aggregate: how per-phase ranks combine: ``mean``, ``worst_phase`` or ``weighted``
             (by each phase's label-free `separation`).
-        keep_fraction: fraction of episodes kept, in (0, 1]; the count is rounded down.
+        keep_fraction: fraction of episodes kept, in (0, 1] (the count is rounded down), or
+            ``"auto"``: the cut placed where the aggregate scores separate
+            (`strategies.auto_keep_count`); the evidence is in the settings (`keep_rule`).
         keep: keep exactly this many episodes instead of a fraction.
         phase: with ``global``, score this phase alone instead of the whole trajectory.
         state_key, action_key, phase_key, gripper_channel, truncate, episodes: how to read
@@ -230,7 +234,8 @@ def curate(
             truncate=truncate,
             episodes=episodes,
         )
-    count = keep_count(batch.num_episodes, keep_fraction) if keep is None else int(keep)
+    auto = keep is None and keep_fraction == AUTO
+    count = keep_count(batch.num_episodes, keep_fraction) if keep is None and not auto else int(keep or 1)
     if count > batch.num_episodes:
         raise CurationConfigError(f"keep={count} is more than the {batch.num_episodes} episodes to rank.")
     segmented = batch.segmented
@@ -302,6 +307,25 @@ def curate(
     # weighted: each phase counts by how cleanly its scores split into two groups.
     weights = np.array([separation(scores[a]) for a in plan.assignments]) if plan.aggregate == "weighted" else None
     agg = aggregate_ranks(ranks, plan.aggregate, weights)
+    keep_rule = None
+    if auto:
+        # Ranks spread any scores evenly, so the cut is placed on the scores themselves: the
+        # raw scores of a one-segment plan, else the mean of each segment's standardised
+        # scores (an episode without phases at the bottom of every segment).
+        columns = []
+        for p, m in plan.assignments:
+            values = int(directions.get(f"{segment_name(p)}.{m}", 1)) * np.asarray(scores[(p, m)], dtype=np.float64)
+            finite = np.isfinite(values)
+            if p is not None:
+                finite &= segmented
+            spread = values[finite].std() if finite.sum() > 1 else 0.0
+            z = (values - values[finite].mean()) / spread if spread > 1e-12 else np.zeros_like(values)
+            columns.append(np.where(finite, z, np.nan))
+        evidence = np.stack(columns, axis=1)
+        evidence = np.where(
+            np.isfinite(evidence), evidence, np.nanmin(evidence) if np.isfinite(evidence).any() else 0.0
+        )
+        count, keep_rule = auto_keep_count(evidence.mean(axis=1))
     kept = select_top(agg, batch.episode_index, count)
     table["aggregate"] = agg
     order = np.lexsort((batch.episode_index, -agg))
@@ -324,6 +348,7 @@ def curate(
         "threshold": threshold,
         "phase_success": phase_success,
         "keep_fraction": keep_fraction if keep is None else None,
+        "keep_rule": keep_rule,
         "keep_count": count,
         "phase": phase,
         "num_episodes": batch.num_episodes,

@@ -154,8 +154,24 @@ def build_report(scores: pd.DataFrame, settings: dict, truth: pd.DataFrame | Non
         ax.hist(values[finite & kept], bins=bins, alpha=0.7, label="kept")
         ax.hist(values[finite & ~kept], bins=bins, alpha=0.7, label="dropped")
         ax.set_title(col.removeprefix("score."), fontsize=8)
+    rule = settings.get("keep_rule")
+    if rule and kept.any():
+        cut = float(scores["aggregate"].to_numpy(dtype=float)[kept].min())
+        axes[0][-1].axvline(cut, color="red", lw=1)
+        axes[0][-1].set_title("aggregate (red: the auto cut)", fontsize=8)
     axes[0][0].legend(fontsize=7)
     parts += ["<h2>Score distributions, kept against dropped</h2>", _png(fig)]
+    if rule:
+        verdict = (
+            f"two groups explain the scores better than one (BIC {rule['bic_two']:.1f} against "
+            f"{rule['bic_one']:.1f}, margin {rule['margin']:g}): the upper group is kept"
+            if rule["separated"]
+            else "the scores show no separation into two groups: everything is kept"
+        )
+        parts.append(
+            f"<p><b>Keep rule: auto.</b> {html.escape(verdict)}; at least {rule['floor']} kept. "
+            f"Kept {int(kept.sum())} of {len(kept)}.</p>"
+        )
 
     # Per-phase rank heatmap, episodes ordered by aggregate.
     rank_cols = [c.replace("score.", "rank.", 1) for c in used]

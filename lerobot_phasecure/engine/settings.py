@@ -62,8 +62,10 @@ class CurationSettings:
     # How per-phase ranks combine: mean, worst_phase (an episode is as good as its worst
     # phase) or weighted (phases weighted by how cleanly their scores split in two groups).
     aggregate: str = AGGREGATE
-    # Fraction of episodes kept, in (0, 1]; the count is rounded down.
-    keep_fraction: float = KEEP_FRACTION
+    # Fraction of episodes kept, in (0, 1] (the count is rounded down), or "auto": the cut is
+    # placed where the aggregate scores separate into two groups (one- against two-component
+    # Gaussian mixture, BIC), keeping everything when they do not.
+    keep_fraction: float | str = KEEP_FRACTION
 
     def curate_kwargs(self) -> dict:
         """The keyword arguments of `curate` that these settings give."""

@@ -45,11 +45,64 @@ def check_metric(name: str | None, role: str) -> str:
     return name
 
 
-def check_keep_fraction(keep_fraction: float) -> float:
-    keep_fraction = float(keep_fraction)
+AUTO = "auto"
+AUTO_FLOOR = 0.1  # the auto rule keeps at least this fraction of the episodes (and two)
+AUTO_BIC_MARGIN = 10.0  # two groups must beat one by this much BIC ("very strong" evidence)
+AUTO_REG_COVAR = 1e-4  # variance floor of a group, in squared aggregate units (ranks in [0, 1])
+
+
+def check_keep_fraction(keep_fraction: float | str) -> float | str:
+    """A fraction in (0, 1], or "auto" (the cut chosen from the scores, `auto_keep_count`)."""
+    if isinstance(keep_fraction, str) and keep_fraction.strip().lower() == AUTO:
+        return AUTO
+    try:
+        keep_fraction = float(keep_fraction)
+    except (TypeError, ValueError):
+        raise CurationConfigError(f"keep_fraction must be in (0, 1] or 'auto', got {keep_fraction!r}.") from None
     if not (0.0 < keep_fraction <= 1.0) or not np.isfinite(keep_fraction):
-        raise CurationConfigError(f"keep_fraction must be in (0, 1], got {keep_fraction}.")
+        raise CurationConfigError(f"keep_fraction must be in (0, 1] or 'auto', got {keep_fraction}.")
     return keep_fraction
+
+
+def auto_keep_count(aggregate: np.ndarray, floor: float = AUTO_FLOOR) -> tuple[int, dict]:
+    """How many episodes to keep, chosen from the aggregate scores alone, and the evidence.
+
+    A one- and a two-component Gaussian mixture are fitted to the aggregate (scikit-learn,
+    BIC). When two groups explain the scores better than one by more than AUTO_BIC_MARGIN,
+    the episodes the upper group claims (posterior above one half) are kept; otherwise the
+    scores show no separation and every episode is kept. At least `floor` of the episodes
+    (and two) are kept whatever the rule says.
+
+    Returns:
+        (count, {"rule", "bic_one", "bic_two", "margin", "separated", "cut", "floor"}); `cut`
+        is the lowest kept aggregate value.
+    """
+    from sklearn.mixture import GaussianMixture
+
+    x = np.asarray(aggregate, dtype=np.float64).reshape(-1, 1)
+    n = x.shape[0]
+    minimum = min(n, max(2, int(np.ceil(floor * n))))
+    evidence = {
+        "rule": "gaussian_mixture_bic",
+        "margin": AUTO_BIC_MARGIN,
+        "floor": minimum,
+        "bic_one": None,
+        "bic_two": None,
+        "separated": False,
+    }
+    count = n
+    if n >= 4 and np.ptp(x) > 1e-9:
+        fits = [GaussianMixture(k, random_state=0, reg_covar=AUTO_REG_COVAR).fit(x) for k in (1, 2)]
+        bic_one, bic_two = (float(f.bic(x)) for f in fits)
+        evidence.update(bic_one=bic_one, bic_two=bic_two)
+        if bic_two + AUTO_BIC_MARGIN < bic_one:
+            upper = int(np.argmax(fits[1].means_[:, 0]))
+            claimed = fits[1].predict_proba(x)[:, upper] > 0.5
+            evidence["separated"] = True
+            count = int(claimed.sum())
+    count = max(count, minimum)
+    evidence["cut"] = float(np.sort(x[:, 0])[::-1][count - 1])
+    return count, evidence
 
 
 def keep_count(num_episodes: int, keep_fraction: float) -> int:

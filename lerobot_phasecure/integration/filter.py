@@ -191,8 +191,9 @@ def _make_filtered_config_class():
         # metric over the whole trajectory), uniform (one metric in every phase) or
         # phase_gated (a metric per phase).
         filter: str = "none"
-        # Fraction of episodes the filter keeps, in (0, 1].
-        filter_keep: float = settings.KEEP_FRACTION
+        # Fraction of episodes the filter keeps, in (0, 1], or "auto" (the cut placed where
+        # the aggregate scores separate; see curate).
+        filter_keep: float | str = settings.KEEP_FRACTION
         # Metric of the global and uniform filters (default gripper_timing, as for curate
         # and phasecure; a selection's uniform metric for a thresholded phase_gated): a name
         # of lerobot_phasecure.engine.metrics.metric_names().
