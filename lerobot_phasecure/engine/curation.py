@@ -29,6 +29,7 @@ from lerobot_phasecure.engine.metrics import (
     make_segments,
     metric_names,
     motion_channels,
+    usable_metrics,
 )
 from lerobot_phasecure.engine.phases import Phase
 from lerobot_phasecure.engine.separation import separation
@@ -266,7 +267,7 @@ def curate(
 
     requests = list(plan.assignments)
     if score_all:
-        usable = [m for m in metric_names() if batch.gripper is not None or not get_metric(m).needs_gripper]
+        usable = usable_metrics(metric_names(), batch.gripper is not None)
         segments = ALL_SEGMENTS if segmented.any() else (None,)
         requests += [(p, m) for p in segments for m in usable]
     scores = score_segments(batch, requests, chunk_size=chunk_size, progress=progress)

@@ -330,9 +330,16 @@ def load_episodes(
         )
     rows = starts[:, None] + np.arange(horizon)[None, :]
 
+    converted: dict[str, np.ndarray] = {}
+
+    def whole(key: str, width: int) -> np.ndarray:
+        """Every frame of a column as (frames, width), converted from Arrow once."""
+        if key not in converted:
+            converted[key] = column_to_numpy(table[key], width)
+        return converted[key]
+
     def take(key: str, width: int, dtype) -> np.ndarray:
-        values = column_to_numpy(table[key], width).astype(dtype, copy=False)
-        return values[rows]
+        return whole(key, width).astype(dtype, copy=False)[rows]
 
     states = take(state_key, len(state_names), np.float32)
     actions = take(action_key, len(action_names), np.float32)
@@ -355,14 +362,14 @@ def load_episodes(
     if grip_source is not None:
         key = state_key if grip_source == "state" else action_key
         width = len(state_names) if grip_source == "state" else len(action_names)
-        column = column_to_numpy(table[key], width)[:, grip_index].astype(np.float64)
+        column = whole(key, width)[:, grip_index].astype(np.float64)
         gripper = column[rows].astype(np.float32)
         gripper_name = f"{grip_source}:{(state_names if grip_source == 'state' else action_names)[grip_index]}"
         gripper_full = [column[a : a + n].astype(np.float32) for a, n in zip(starts, lengths)]
     if use_labels:
         labels = take(phase_key, 1, np.int64)[..., 0]
         bounds = bounds_from_labels(labels, trunc_lengths)
-        full_labels = column_to_numpy(table[phase_key], 1).astype(np.int64)[:, 0]
+        full_labels = whole(phase_key, 1).astype(np.int64)[:, 0]
         padded = starts[:, None] + np.minimum(np.arange(int(lengths.max()))[None, :], lengths[:, None] - 1)
         full_bounds = bounds_from_labels(full_labels[padded], lengths)
         events[:, 0] = full_bounds[:, 2, 0]

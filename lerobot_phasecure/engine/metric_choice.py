@@ -32,12 +32,21 @@ from lerobot_phasecure.engine.episodes import (
     read_info,
     resolve_root,
 )
-from lerobot_phasecure.engine.metrics import get_metric, metric_names
+from lerobot_phasecure.engine.metrics import metric_names, usable_metrics
 from lerobot_phasecure.engine.phases import Phase
 from lerobot_phasecure.engine.separation import separation
 from lerobot_phasecure.engine.strategies import Selection, check_metric, rank_normalise, segment_name
 
 MIN_LABELS = 4  # per class; fewer works, with a warning
+
+
+def _candidates(batch: EpisodeBatch, candidates: list[str] | None) -> list[str]:
+    """The metrics to choose among: `candidates` (checked), by default every metric but the
+    length probe; those that need a gripper only when the batch has one."""
+    names = [m for m in metric_names() if m != "episode_length"] if candidates is None else list(candidates)
+    for name in names:
+        check_metric(name, "candidates")
+    return usable_metrics(names, batch.gripper is not None)
 
 
 def labels_from_file(path: str | Path) -> dict[str, list[int]]:
@@ -116,11 +125,7 @@ def select_from_labels(
         with `label_auroc` ({segment: {metric: AUROC}}) and the label counts in `extra`.
     """
     batch = dataset if isinstance(dataset, EpisodeBatch) else load_episodes(dataset, **read_kwargs)
-    names = [m for m in metric_names() if m != "episode_length"] if candidates is None else list(candidates)
-    for name in names:
-        check_metric(name, "candidates")
-    if batch.gripper is None:
-        names = [m for m in names if not get_metric(m).needs_gripper]
+    names = _candidates(batch, candidates)
     good, bad = _check_labels(batch, labels)
     labelled = good | bad
     segments = ALL_SEGMENTS if batch.segmented.any() else (None,)
@@ -140,8 +145,8 @@ def select_from_labels(
     def best(seg: str, phase) -> str:
         def key(m: str):
             a = auroc[seg][m]
-            free = separation(np.where(np.isfinite(oriented(phase, m)), oriented(phase, m), np.nan))
-            return (max(a, 1 - a), free, -names.index(m))
+            # Label-free tie-break on the raw scores (an unsegmented episode's phase is NaN).
+            return (max(a, 1 - a), separation(scores[(phase, m)]), -names.index(m))
 
         return max(names, key=key)
 
@@ -188,11 +193,7 @@ def choose_metrics(dataset, candidates: list[str] | None = None, **read_kwargs) 
         `curate(strategy="phase_gated", phase_metrics=...)` takes as is.
     """
     batch = dataset if isinstance(dataset, EpisodeBatch) else load_episodes(dataset, **read_kwargs)
-    names = [m for m in metric_names() if m != "episode_length"] if candidates is None else list(candidates)
-    for name in names:
-        check_metric(name, "candidates")
-    if batch.gripper_channel is None:
-        names = [m for m in names if not get_metric(m).needs_gripper]
+    names = _candidates(batch, candidates)
     scores = score_segments(batch, [(p, m) for p in ALL_SEGMENTS for m in names])
     table = {segment_name(p): {m: separation(scores[(p, m)]) for m in names} for p in ALL_SEGMENTS}
     best = {seg: max(names, key=lambda m: (table[seg][m], -names.index(m))) for seg in table}

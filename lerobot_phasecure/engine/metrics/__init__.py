@@ -85,6 +85,11 @@ def metric_names() -> tuple[str, ...]:
     return tuple(METRICS)
 
 
+def usable_metrics(names: list[str] | tuple[str, ...], has_gripper: bool) -> list[str]:
+    """`names` without the metrics that need a gripper, when there is none."""
+    return [m for m in names if has_gripper or not METRICS[m].needs_gripper]
+
+
 def get_metric(name: str) -> Metric:
     """A new, unfitted instance of the metric called `name`."""
     if name not in metric_names():
@@ -101,6 +106,7 @@ __all__ = [
     "ENTRY_POINT_GROUP",
     "Metric",
     "metric_names",
+    "usable_metrics",
     "register_metric",
     "Segments",
     "get_metric",
