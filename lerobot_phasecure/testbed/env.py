@@ -96,13 +96,16 @@ class LiberoPickPlaceEnv:
 
     Args:
         task: a validated TaskConfig (see `load_task`).
+        fast_step: step with `FastStepper` (robosuite's physics and controller arithmetic,
+            bit for bit, without its redundant forwards and unread observables); False
+            runs robosuite's own `step`.
 
     Attributes:
         fps: control frequency of the environment (steps per second).
         language: the task's language instruction.
     """
 
-    def __init__(self, task: TaskConfig):
+    def __init__(self, task: TaskConfig, *, fast_step: bool = True):
         import_libero()
         from libero.libero.envs.env_wrapper import ControlEnv
 
@@ -120,6 +123,8 @@ class LiberoPickPlaceEnv:
             ignore_done=True,
         )
         self.fps = int(self._env.env.control_freq)
+        self.fast_step = fast_step
+        self._stepper = None
         self._steps = 0
         self.reset_redraws = 0
         self._init_rot: np.ndarray | None = None
@@ -178,6 +183,12 @@ class LiberoPickPlaceEnv:
         # episode must not inherit the last one's gripper (reproducibility).
         for robot in self._env.env.robots:
             robot.gripper.current_action = np.zeros(robot.gripper.dof)
+        if self.fast_step:
+            from lerobot_phasecure.testbed.fast_step import FastStepper
+
+            inner = self._env.env
+            read = [self.task.object] + ([self.task.target] if f"{self.task.target}_pos" in inner._observables else [])
+            self._stepper = FastStepper(inner, read)
         self._init_rot = _quat2mat(np.asarray(obs["robot0_eef_quat"]))
         self._object_init = np.asarray(obs[f"{self.task.object}_pos"], dtype=np.float64).copy()
         self._placed_rot = _quat2mat(np.asarray(obs[f"{self.task.object}_quat"]))
@@ -205,7 +216,10 @@ class LiberoPickPlaceEnv:
         rot = np.clip(_rotation_to_axis_angle(self._init_rot @ cur.T) / _ROT_SCALE, -1.0, 1.0)
         action = np.concatenate([np.clip(delta, -1.0, 1.0), rot, [np.clip(gripper, -1.0, 1.0)]])
         t0 = time.perf_counter()
-        obs, _, _, _ = self._env.step(action)
+        if self._stepper is not None:
+            obs = self._stepper.step(action)
+        else:
+            obs, _, _, _ = self._env.step(action)
         self.sim_time += time.perf_counter() - t0
         self.sim_steps += 1
         return obs
