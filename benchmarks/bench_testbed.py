@@ -1,5 +1,9 @@
 """Speed of the LIBERO testbed.
 
+0. The control step: milliseconds per control step of robosuite's own `step` against the
+   testbed's `FastStepper` (the same physics bit for bit) on the same scripted-expert
+   rollouts in one process, and both against the physics floor: `mj_step` alone, 25
+   sub-steps per control step, replayed from the very states those rollouts visited.
 1. Raw simulator steps per second against steps per second inside the evaluator's loop
    with a policy attached (the scripted expert, and a 2x256 MLP standing in for the
    trained policy). The evaluator's own overhead (observation building, phase tracking,
@@ -9,7 +13,8 @@
 3. Demonstration generation: wall time of `phasecure generate` for one task's episodes.
 
     .venv/bin/python benchmarks/bench_testbed.py                 # everything
-    .venv/bin/python benchmarks/bench_testbed.py --skip-generate # parts 1 and 2 only
+    .venv/bin/python benchmarks/bench_testbed.py --skip-generate # parts 0 to 2
+    .venv/bin/python benchmarks/bench_testbed.py --step-only     # part 0 only
 """
 
 from __future__ import annotations
@@ -44,6 +49,61 @@ class MLPPolicy:
         x = np.concatenate([obs["observation.state"], np.eye(4, dtype=np.float32)[int(obs["observation.phase"][0])]])
         with self.torch.inference_mode():
             return self.net(self.torch.from_numpy(x)[None])[0].numpy()
+
+
+def bench_step(task_name: str, rollouts: int) -> None:
+    import mujoco
+
+    from lerobot_phasecure.testbed.config import load_task
+    from lerobot_phasecure.testbed.env import LiberoPickPlaceEnv
+    from lerobot_phasecure.testbed.expert import ScriptedExpert
+    from lerobot_phasecure.testbed.rollout import run_episode
+    from lerobot_phasecure.testbed.seeds import eval_seed
+
+    task = load_task(task_name)
+    per_step, outcomes, snapshots = {}, {}, []
+    for fast in (False, True):
+        env = LiberoPickPlaceEnv(task, fast_step=fast)
+        # One untimed rollout first: imports, jit compilation and caches are not the step's cost.
+        run_episode(env, ScriptedExpert(task), eval_seed(98, 0), record=False)
+        env.sim_time, env.sim_steps = 0.0, 0
+        if fast:
+            model, data = env._env.env.sim.model._model, env._env.env.sim.data._data
+            spec = mujoco.mjtState.mjSTATE_INTEGRATION
+            inner_step = LiberoPickPlaceEnv._step_sim
+
+            def recording_step(self, delta, gripper, _inner=inner_step):
+                snap = np.empty(mujoco.mj_stateSize(model, spec))
+                mujoco.mj_getState(model, data, snap, spec)
+                snapshots.append(snap)
+                return _inner(self, delta, gripper)
+
+            env._step_sim = recording_step.__get__(env)
+        outcomes[fast] = []
+        for i in range(rollouts):
+            ep = run_episode(env, ScriptedExpert(task), eval_seed(99, i), record=False)
+            outcomes[fast].append((ep.success, env.steps))
+        per_step[fast] = env.sim_time / env.sim_steps
+        if fast:
+            # The floor: mj_step alone from every state the fast rollouts stepped from,
+            # with the controls the step applied there (the recorded state includes ctrl).
+            scratch = mujoco.MjData(model)
+            substeps = env._stepper.n_substeps
+            t0 = time.perf_counter()
+            for snap in snapshots:
+                mujoco.mj_setState(model, scratch, snap, spec)
+                for _ in range(substeps):
+                    mujoco.mj_step(model, scratch)
+            floor = (time.perf_counter() - t0) / len(snapshots)
+        env.close()
+    same = "identical" if outcomes[False] == outcomes[True] else "DIFFERENT"
+    print(
+        f"[0] {task_name}: ms per control step over {sum(n for _, n in outcomes[True])} expert steps "
+        f"({rollouts} rollouts, outcomes {same}): robosuite step {1e3 * per_step[False]:.2f}, "
+        f"fast step {1e3 * per_step[True]:.2f} ({per_step[False] / per_step[True]:.2f}x fewer ms); "
+        f"mj_step floor {1e3 * floor:.2f} (stock {per_step[False] / floor:.2f}x the floor, "
+        f"fast {per_step[True] / floor:.2f}x)"
+    )
 
 
 def bench_overhead(task_name: str, rollouts: int) -> None:
@@ -145,8 +205,15 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=80)
     parser.add_argument("--defective", type=int, default=64)
     parser.add_argument("--skip-generate", action="store_true")
+    parser.add_argument("--step-tasks", default="libero_object_0,libero_spatial_0,libero_goal_8",
+                        help="tasks for part 0, comma-separated")  # fmt: skip
+    parser.add_argument("--step-only", action="store_true", help="part 0 only")
     args = parser.parse_args()
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
+    for task in args.step_tasks.split(","):
+        bench_step(task, args.rollouts)
+    if args.step_only:
+        return
     bench_overhead(args.task, args.rollouts)
     bench_workers(args.task, args.worker_rollouts)
     if not args.skip_generate:
