@@ -157,7 +157,7 @@ def bench_workers(task_name: str, rollouts: int) -> None:
     from lerobot_phasecure.testbed.seeds import eval_seed
 
     task = load_task(task_name)
-    jobs = [(i, eval_seed(7, i), None) for i in range(rollouts)]
+    jobs = [(i, eval_seed(7, i), None, True) for i in range(rollouts)]
     walls = {}
     for workers in (1, 2):
         t0 = time.perf_counter()

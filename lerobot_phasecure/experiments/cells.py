@@ -245,10 +245,13 @@ def training_key(payload: dict, kept: list[int]) -> str:
     return cell_key({**rest, "task": payload["cell"]["task"], "kept_episodes": sorted(int(e) for e in kept)})
 
 
-def run_cell(payload: dict, work_dir: str) -> dict:
+def run_cell(payload: dict, work_dir: str, *, stop_when_decided: bool = True) -> dict:
     """Run one cell: choose the episodes, train the policy, evaluate it closed-loop.
 
-    Returns the result record (JSON-serialisable). Runs in a worker process.
+    Returns the result record (JSON-serialisable), with every rollout's evaluation seed,
+    success, step count and the step at which it was decided a failure (`outcomes`).
+    Failures stop once decided unless `stop_when_decided` is False (the outcome is the
+    same; only the step counts and the time differ). Runs in a worker process.
     """
     from lerobot_phasecure.policies.phase_mlp.training import train_policy
     from lerobot_phasecure.testbed.evaluate import checkpoint_factory, evaluate
@@ -280,6 +283,7 @@ def run_cell(payload: dict, work_dir: str) -> dict:
         payload["evaluation"]["rollouts"],
         seed=payload["evaluation"]["seed"],
         num_workers=1,
+        stop_when_decided=stop_when_decided,
     )
     t_eval = time.perf_counter() - t2
     return {
@@ -293,6 +297,12 @@ def run_cell(payload: dict, work_dir: str) -> dict:
         "ci_low": outcome.ci_low,
         "ci_high": outcome.ci_high,
         **curated,
+        "outcomes": [
+            {"seed": seed, "success": ok, "steps": steps, "decided_step": decided}
+            for seed, ok, steps, decided in zip(
+                outcome.seeds, outcome.success, outcome.lengths, outcome.decided, strict=True
+            )
+        ],
         "timing": {
             "curate_s": t_curate,
             "train_s": t_train,

@@ -50,6 +50,8 @@ class EvalResult:
         n: rollouts run.
         ci_low, ci_high: Wilson interval of the success rate at `confidence`.
         seeds, success, lengths: per rollout, its reset seed, outcome and step count.
+        decided: per rollout, the step after which it was decided a failure (see
+            `rollout.FailureWatch`), or None.
         steps: total environment steps over all rollouts.
         wall_seconds: wall time of the whole evaluation.
         sim_seconds: time spent inside the simulator's step, summed over workers.
@@ -65,6 +67,7 @@ class EvalResult:
     seeds: list[int] = field(default_factory=list)
     success: list[bool] = field(default_factory=list)
     lengths: list[int] = field(default_factory=list)
+    decided: list[int | None] = field(default_factory=list)
     steps: int = 0
     wall_seconds: float = 0.0
     sim_seconds: float = 0.0
@@ -92,14 +95,17 @@ def _init_worker(task: TaskConfig, policy_factory) -> None:
     _WORKER["policy"] = policy_factory()
 
 
-def _rollout(args) -> tuple[int, bool, int, float, float]:
+def _rollout(args) -> tuple[int, bool, int, float, float, int | None]:
     from lerobot_phasecure.testbed.rollout import run_episode
 
-    index, seed, horizon = args
+    index, seed, horizon, stop_when_decided = args
     env = _WORKER["env"]
     sim_before = env.sim_time
-    ep = run_episode(env, _WORKER["policy"], seed, horizon=horizon, stop_on_success=True, record=False)
-    return index, ep.success, env.steps, env.sim_time - sim_before, ep.policy_seconds
+    ep = run_episode(
+        env, _WORKER["policy"], seed, horizon=horizon, stop_on_success=True, stop_when_decided=stop_when_decided,
+        record=False,
+    )  # fmt: skip
+    return index, ep.success, env.steps, env.sim_time - sim_before, ep.policy_seconds, ep.decided_step
 
 
 def evaluate(
@@ -112,6 +118,7 @@ def evaluate(
     horizon: int | None = None,
     confidence: float = 0.95,
     progress: bool = False,
+    stop_when_decided: bool = True,
 ) -> EvalResult:
     """Run `num_rollouts` closed-loop rollouts of the policy `policy_factory()` builds.
 
@@ -125,13 +132,15 @@ def evaluate(
         horizon: step limit per rollout (default: the task's).
         confidence: level of the Wilson interval.
         progress: show a progress bar.
+        stop_when_decided: end a rollout once it can no longer succeed (a failure decided
+            early, `rollout.FailureWatch`); False runs every failure to the horizon.
     """
     from tqdm.auto import tqdm
 
     task = load_task(task) if isinstance(task, str) else task
     if num_rollouts < 1:
         raise ValueError("num_rollouts must be at least 1.")
-    jobs = [(i, eval_seed(seed, i), horizon) for i in range(num_rollouts)]
+    jobs = [(i, eval_seed(seed, i), horizon, stop_when_decided) for i in range(num_rollouts)]
     outcomes = []
     t0 = time.perf_counter()
     bar = tqdm(total=num_rollouts, desc=f"eval {task.name}", disable=not progress, unit="rollout")
@@ -163,6 +172,7 @@ def evaluate(
         seeds=[j[1] for j in jobs],
         success=success,
         lengths=[int(o[2]) for o in outcomes],
+        decided=[o[5] for o in outcomes],
         steps=int(sum(o[2] for o in outcomes)),
         wall_seconds=wall,
         sim_seconds=float(sum(o[3] for o in outcomes)),
@@ -218,6 +228,9 @@ class EvalConfig:
     horizon: int | None = None
     # Level of the Wilson confidence interval.
     confidence: float = 0.95
+    # End a rollout once it can no longer succeed (the object released and at rest away
+    # from the target in the last phase); false runs every failure to the horizon.
+    stop_when_decided: bool = True
     # Write the per-rollout results to this JSON file.
     output_json: str | None = None
 
@@ -239,7 +252,7 @@ def run(cfg: EvalConfig) -> EvalResult:
         raise SystemExit(f"phasecure eval: unknown --policy={cfg.policy!r} (checkpoint or expert).")
     result = evaluate(
         task, factory, cfg.num_rollouts, seed=cfg.seed, num_workers=cfg.num_workers,
-        horizon=cfg.horizon, confidence=cfg.confidence, progress=True,
+        horizon=cfg.horizon, confidence=cfg.confidence, progress=True, stop_when_decided=cfg.stop_when_decided,
     )  # fmt: skip
     print(result.summary())
     if cfg.output_json:
