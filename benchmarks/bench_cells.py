@@ -57,9 +57,10 @@ def _one(job: tuple[str, str, str, str]) -> dict:
     torch.set_num_threads(1)
     committed = json.loads(Path(committed_path).read_text())
     payload = {**committed["payload"], "stack": current_stack()}
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     result = run_cell(payload, work_dir)
-    cell_wall = time.perf_counter() - t0
+    # CPU seconds beside wall seconds: the fair figure when other jobs share the cores.
+    cell_wall, cell_cpu = time.perf_counter() - t0, time.process_time() - c0
     full = evaluate(
         payload["cell"]["task"], checkpoint_factory(result["checkpoint"]), payload["evaluation"]["rollouts"],
         seed=payload["evaluation"]["seed"], num_workers=1, stop_when_decided=False,
@@ -86,6 +87,7 @@ def _one(job: tuple[str, str, str, str]) -> dict:
         "steps_full": full.steps,
         "committed_steps": committed["timing"]["env_steps"],
         "cell_wall_s": cell_wall,
+        "cell_cpu_s": cell_cpu,
         "timing": result["timing"],
         "committed_total_s": committed["timing"]["total_s"],
         "outcomes": result["outcomes"],
@@ -123,7 +125,7 @@ def main() -> None:
             print(
                 f"{rec['task']:17s} {rec['cell']:38s} {rec['successes']:2d}/30 "
                 f"(committed {rec['committed_successes']:2d}, to the horizon {rec['full_horizon_successes']:2d}) "
-                f"cell {rec['cell_wall_s']:6.1f} s",
+                f"cell {rec['cell_wall_s']:6.1f} s wall, {rec['cell_cpu_s']:6.1f} s CPU",
                 flush=True,
             )
     wall = time.perf_counter() - t0
@@ -140,6 +142,7 @@ def main() -> None:
         "decided_then_succeeded": sum(len(r["decided_then_succeeded"]) for r in records),
         "decided_rollouts": sum(r["decided_rollouts"] for r in records),
         "mean_cell_wall_s": mean_cell,
+        "mean_cell_cpu_s": sum(r["cell_cpu_s"] for r in records) / n,
         "mean_committed_cell_s": mean_committed,
         "mean_train_s": sum(r["timing"]["train_s"] for r in records) / n,
         "mean_eval_s": sum(r["timing"]["eval_s"] for r in records) / n,
