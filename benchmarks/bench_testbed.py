@@ -11,6 +11,9 @@
 2. Parallel evaluation: throughput of N rollouts with 2 warm worker processes against 1,
    and the one-off start-up (process spawn, imports, environment creation) reported apart.
 3. Demonstration generation: wall time of `phasecure generate` for one task's episodes.
+4. Batched evaluation, whether it would pay: a trained `phase_mlp` checkpoint's `act` on one
+   frame against one batched call on 30 frames (the 30 rollouts of a cell in lock-step),
+   per frame, and whether the batched actions equal the single-frame ones bit for bit.
 
     .venv/bin/python benchmarks/bench_testbed.py                 # everything
     .venv/bin/python benchmarks/bench_testbed.py --skip-generate # parts 0 to 2
@@ -197,6 +200,47 @@ def bench_generate(task_name: str, episodes: int, defective: int) -> None:
         shutil.rmtree(out, ignore_errors=True)
 
 
+def bench_batched_policy(dataset: str) -> None:
+    import torch
+
+    from lerobot_phasecure.policies.phase_mlp.training import train_policy
+    from lerobot_phasecure.testbed.checkpoint_policy import CheckpointPolicy
+
+    if not os.path.isdir(dataset):
+        print(f"[4] skipped: no dataset at {dataset} to train a checkpoint on (pass --dataset)")
+        return
+    torch.set_num_threads(1)
+    out = tempfile.mkdtemp(prefix="phasecure_bench_ckpt_")
+    try:
+        ckpt = train_policy(dataset, list(range(20)), seed=0, output_dir=out, epochs=3, batch_size=256, num_threads=1)
+        policy = CheckpointPolicy(ckpt)
+        rng = np.random.default_rng(0)
+        frames = [
+            {"observation.state": rng.normal(size=14).astype(np.float32), "observation.phase": np.array([i % 4])}
+            for i in range(30)
+        ]
+        single = np.stack([policy.act(f) for f in frames])
+        t0 = time.perf_counter()
+        for _ in range(20):
+            for f in frames:
+                policy.act(f)
+        one = (time.perf_counter() - t0) / (20 * len(frames))
+        with torch.inference_mode():
+            batch = {k: torch.as_tensor(np.stack([np.asarray(f[k]) for f in frames])) for k in policy.input_keys}
+            t0 = time.perf_counter()
+            for _ in range(20):
+                batched = policy.postprocessor(policy.policy.select_action(policy.preprocessor(batch))).numpy()
+            many = (time.perf_counter() - t0) / 20
+        diff = float(np.abs(batched - single).max())
+        print(
+            f"[4] policy act: {1e3 * one:.3f} ms per frame one at a time; one call on 30 frames {1e3 * many:.3f} ms "
+            f"({1e3 * many / 30:.3f} ms per frame); batched actions {'equal' if diff == 0 else 'differ'} from "
+            f"single-frame ones (max |diff| {diff:.2g})"
+        )
+    finally:
+        shutil.rmtree(out, ignore_errors=True)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--task", default="libero_object_0")
@@ -208,6 +252,8 @@ def main() -> None:
     parser.add_argument("--step-tasks", default="libero_object_0,libero_spatial_0,libero_goal_8",
                         help="tasks for part 0, comma-separated")  # fmt: skip
     parser.add_argument("--step-only", action="store_true", help="part 0 only")
+    parser.add_argument("--dataset", default="outputs/datasets/early_release-n80-c16-seed0-noise0.3-v1/libero_object_0",
+                        help="a generated dataset to train part 4's checkpoint on")  # fmt: skip
     args = parser.parse_args()
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
     for task in args.step_tasks.split(","):
@@ -218,6 +264,7 @@ def main() -> None:
     bench_workers(args.task, args.worker_rollouts)
     if not args.skip_generate:
         bench_generate(args.task, args.episodes, args.defective)
+    bench_batched_policy(args.dataset)
 
 
 if __name__ == "__main__":
