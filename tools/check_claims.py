@@ -5,11 +5,12 @@
 Reads `results/<experiment>/cells/<task>/*.json` (the success counts each cell recorded) and
 `results/<experiment>/config.json`; imports nothing of the package, so it checks the tables
 (`paired.md`, `main.md`, `selection.md`) rather than repeating their code. Prints: the main
-table, the paired differences the conclusions cite (mean, 95% percentile bootstrap interval
-over the seeds with the tables' procedure: seeds in ascending order, 10,000 draws, numpy seed 0;
-wins / ties / losses),
-the sweep's selection per phase and task, and which phases share a selected metric between
-two tasks, ours and the paper's (the paper's read from its Table "transfer").
+table; per seed, the three strategies' successes and which is best, ours and (from its Table
+"perseed") the paper's; the paired differences the conclusions cite (mean, 95% percentile
+bootstrap interval over the seeds with the tables' procedure: seeds in ascending order,
+10,000 draws, numpy seed 0; wins / ties / losses); the sweep's selection per phase and task;
+and which phases share a selected metric between two tasks, ours and the paper's (the
+paper's read from its Table "transfer").
 """
 
 from __future__ import annotations
@@ -29,6 +30,12 @@ PAPER_SELECTION = {
     "DESCEND": ("knn_distance", "knn_distance", "gripper_timing"),
     "LIFT": ("gripper_timing", "action_entropy", "gripper_timing"),
     "TRANSPORT": ("gripper_timing", "gripper_timing", "smoothness"),
+}
+# The paper's Table "perseed": global, uniform, phase-gated on seeds 42, 0, 7, 1, 2. The paper's.
+PAPER_PER_SEED = {
+    "Task 1": ((90, 93, 90, 93, 93), (90, 90, 93, 93, 90), (80, 90, 93, 77, 90)),
+    "Task 2": ((90, 3, 0, 97, 100), (90, 90, 30, 100, 100), (90, 0, 100, 100, 100)),
+    "Task 3": ((47, 17, 30, 33, 27), (43, 17, 30, 93, 57), (47, 10, 23, 33, 0)),
 }
 PAIRS = (
     ("phase_gated", "uniform"),
@@ -83,6 +90,28 @@ def main() -> None:
             v = np.array([success[(task, cond, s)] for s in seeds])
             row.append(f"{v.mean():.1f} ± {v.std(ddof=1):.1f}")
         print(f"{cond:24s} " + " | ".join(row))
+
+    print("\n## Per seed: global / uniform / phase_gated, and which is best (ties: all the tied)")
+    for task in tasks:
+        for seed in seeds:
+            v = {c: success[(task, c, seed)] for c in ("global", "uniform", "phase_gated")}
+            top = max(v.values())
+            best = [c for c, x in v.items() if abs(x - top) < 1e-9]
+            print(
+                f"{task:16s} s{seed:<3d} " + " / ".join(f"{x:5.1f}" for x in v.values()) + f"  best: {', '.join(best)}"
+            )
+
+    print("\n## The paper's per-seed table: global / uniform / phase_gated, and which is best")
+    strategies = ("global", "uniform", "phase_gated")
+    for task, rows in PAPER_PER_SEED.items():
+        for i, seed in enumerate((42, 0, 7, 1, 2)):
+            v = dict(zip(strategies, (r[i] for r in rows)))
+            best = [c for c, x in v.items() if x == max(v.values())]
+            print(
+                f"paper {task:10s} s{seed:<3d} "
+                + " / ".join(f"{x:5d}" for x in v.values())
+                + f"  best: {', '.join(best)}"
+            )
 
     print("\n## Sweep selection (seed %d; ties to the earlier candidate)" % cfg["sweep_seed"])
     selection = {}
