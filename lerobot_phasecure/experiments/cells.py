@@ -190,11 +190,12 @@ def check_stack(payload: dict) -> None:
         )
 
 
-def curate_cell(root, spec: dict, keep: int, truth) -> tuple[list[int], float | None]:
+def curate_cell(root, spec: dict, keep: int | str, truth) -> tuple[list[int], float | None]:
     """The episodes a cell trains on, and the detection AUROC of its ranking (None for the
     oracle and contaminated sets, which are not rankings). `root`: a dataset root or a
     loaded EpisodeBatch (whose scores curate keeps). `spec` is `curation_spec`'s
-    output; a sweep-free spec is resolved in place to the metrics it chose."""
+    output; a sweep-free spec is resolved in place to the metrics it chose. `keep`: a
+    count, or "auto" for the keep rule chosen from the scores (`keep_fraction="auto"`)."""
     from lerobot_phasecure.engine.curation import curate
     from lerobot_phasecure.engine.diagnostics import detection_auroc
 
@@ -210,7 +211,7 @@ def curate_cell(root, spec: dict, keep: int, truth) -> tuple[list[int], float | 
             spec["metric"] = choice["global_metric"]
         else:
             spec["phase_metrics"] = choice["phase_metrics"]
-    result = curate(root, keep=keep, **spec)
+    result = curate(root, **({"keep_fraction": "auto"} if keep == "auto" else {"keep": keep}), **spec)
     defective = truth.loc[result.scores["episode_index"], "defective"].to_numpy(dtype=bool)
     return result.kept_episodes, detection_auroc(result.scores["aggregate"].to_numpy(), defective)
 

@@ -153,12 +153,6 @@ class RayExecutor:
             yield self.ray.get(done[0])
 
 
-def _run_and_store(payload: dict, work_dir: str, path: str) -> dict:
-    result = run_cell(payload, work_dir)
-    atomic_write_text(Path(path), json.dumps(result, indent=1) + "\n")
-    return result
-
-
 def finished_by_training(results: Path, tasks: set[str]) -> dict[str, dict]:
     """The finished cells of `tasks` on disk, by training key."""
     found = {}
@@ -229,11 +223,15 @@ def run_cells(
             followers.setdefault(queued[work], []).append((cell, payload, key, path, curated))
             continue
         queued[work] = key
-        jobs.append((payload, str(work_dir), str(path)))
-        waiting[key] = cell
+        jobs.append((payload, str(work_dir)))
+        waiting[key] = (cell, path)
     bar = tqdm(total=len(cells), initial=len(out), desc="cells", unit="cell", disable=not progress)
-    for result in executor.map(_run_and_store, jobs):
-        out[waiting[result["key"]]] = result
+    for result in executor.map(run_cell, jobs):
+        # The driver writes every result, so Ray workers need not share its file system
+        # for results (they do need the datasets at the same paths).
+        cell, path = waiting[result["key"]]
+        atomic_write_text(path, json.dumps(result, indent=1) + "\n")
+        out[cell] = result
         for cell, payload, key, path, curated in followers.get(result["key"], []):
             out[cell] = _twin(result, payload, key, curated)
             atomic_write_text(path, json.dumps(out[cell], indent=1) + "\n")
