@@ -58,3 +58,10 @@ def test_bad_input_is_refused():
     with pytest.raises(ValueError, match="positive sampling frequency"):
         sparc(np.ones(4), fs=0)
     assert np.isnan(sparc(np.zeros(10), fs=20))
+
+
+def test_a_cut_off_below_the_second_bin_leaves_no_arc():
+    # At 200 Hz a one-sample profile's 16-point FFT has bins 12.5 Hz apart: only DC lies
+    # below the 10 Hz cut-off, and one bin has no arc length.
+    assert sparc(np.array([1.0]), 200.0) == 0.0
+    np.testing.assert_array_equal(sparc_batch(np.array([[1.0, 0.0]]), np.array([1]), 200.0), [0.0])

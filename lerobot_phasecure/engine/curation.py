@@ -23,12 +23,10 @@ from lerobot_phasecure.engine.episodes import (
     load_episodes,
 )
 from lerobot_phasecure.engine.metrics import (
-    action_and_gripper_ranges,
     dataset_context,
     get_metric,
     make_segments,
     metric_names,
-    motion_channels,
     usable_metrics,
 )
 from lerobot_phasecure.engine.phases import Phase
@@ -69,6 +67,7 @@ def rank_column(phase: Phase | None, metric: str) -> str:
 # use fixed random states), so every curate() call on the same loaded batch shares them:
 # a sweep over strategies scores each pair once.
 _SCORE_CACHE: "weakref.WeakKeyDictionary[EpisodeBatch, dict]" = weakref.WeakKeyDictionary()
+_REFERENCES = "references"  # the cache's entry for the batch's `DatasetContext` references
 
 
 def score_segments(
@@ -95,15 +94,15 @@ def score_segments(
         if (phase, name) not in cache:
             todo.setdefault(phase, []).append(name)
     if todo:
-        motion = motion_channels(batch)
-        ranges = action_and_gripper_ranges(batch)
+        # The dataset-wide references, computed on first use and shared by every segment.
+        shared = cache.setdefault(_REFERENCES, {})
         bar = tqdm(total=sum(map(len, todo.values())), desc="scoring", unit="metric", disable=not progress, leave=False)
         for phase, names in todo.items():
-            context = dataset_context(batch, phase, ranges=ranges)
+            context = dataset_context(batch, phase, shared)
             metrics = {name: get_metric(name) for name in names}
             parts: dict[str, list[np.ndarray]] = {name: [] for name in names}
             for start in range(0, batch.num_episodes, chunk_size):
-                segments = make_segments(batch, phase, slice(start, start + chunk_size), motion=motion, context=context)
+                segments = make_segments(batch, phase, slice(start, start + chunk_size), context=context)
                 for name, metric in metrics.items():
                     parts[name].append(metric.describe(segments) if metric.fitted else metric.score(segments))
             for name, metric in metrics.items():

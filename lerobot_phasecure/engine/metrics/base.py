@@ -9,6 +9,8 @@ import numpy as np
 from lerobot_phasecure.engine.episodes import EpisodeBatch
 from lerobot_phasecure.engine.phases import Phase
 
+BLOCK_VALUES = 1 << 16  # values per block of episodes in per-frame computations (0.5 MB of float64)
+
 
 @dataclass
 class Segments:
@@ -26,10 +28,9 @@ class Segments:
         gripper_channel: index of the gripper channel in `states`, or None.
         gripper: (E, L) gripper reading (from the state or the action), padded like
             `states`, or None when the dataset has no gripper.
-        motion_channels: state channels that move within episodes, gripper excluded.
         fps: sampling rate in Hz.
-        context: dataset-wide reference values (gripper threshold, action range, median
-            segment length), the same for every chunk of the dataset.
+        context: dataset-wide reference values (moving channels, gripper threshold, action
+            range, median segment length), the same for every chunk of the dataset.
         cache: values derived from these segments that several metrics share.
     """
 
@@ -38,7 +39,6 @@ class Segments:
     length: np.ndarray
     source_length: np.ndarray
     gripper_channel: int | None
-    motion_channels: np.ndarray
     fps: float
     context: "DatasetContext"
     gripper: np.ndarray | None = None
@@ -47,6 +47,11 @@ class Segments:
     @property
     def num(self) -> int:
         return int(self.length.shape[0])
+
+    @property
+    def motion_channels(self) -> np.ndarray:
+        """State channels that move within episodes, gripper excluded (`motion_channels`)."""
+        return self.context.motion_channels
 
     @property
     def valid(self) -> np.ndarray:
@@ -65,24 +70,34 @@ class Segments:
 
     def speed(self) -> np.ndarray:
         """(E, L) speed of the motion channels (norm of the per-frame change times fps);
-        the last valid frame's speed and padding are zero. Computed once per segments."""
+        the last valid frame's speed and padding are zero. Computed once per segments,
+        a block of episodes at a time so that the intermediate arrays stay in cache."""
         if "speed" in self.cache:
             return self.cache["speed"]
-        pos = self.states[:, :, self.motion_channels]
-        step = np.zeros(pos.shape[:2])
-        if pos.shape[1] > 1:
-            delta = np.diff(pos, axis=1).astype(np.float64)
-            step[:, :-1] = np.sqrt(np.einsum("eld,eld->el", delta, delta))
-        inside = np.arange(pos.shape[1])[None, :] < (self.length[:, None] - 1)
-        self.cache["speed"] = np.where(inside, step * self.fps, 0.0)
-        return self.cache["speed"]
+        num, width = self.states.shape[:2]
+        speed = np.zeros((num, width))
+        if width > 1:
+            motion = self.motion_channels
+            inside = np.arange(width - 1)[None, :] < (self.length[:, None] - 1)
+            block = max(1, BLOCK_VALUES // (width * motion.size))
+            for start in range(0, num, block):
+                rows = slice(start, start + block)
+                delta = np.diff(self.states[rows][:, :, motion], axis=1).astype(np.float64)
+                step = np.sqrt(np.einsum("eld,eld->el", delta, delta))
+                speed[rows, :-1] = np.where(inside[rows], step * self.fps, 0.0)
+        self.cache["speed"] = speed
+        return speed
 
 
-@dataclass(frozen=True)
 class DatasetContext:
     """Dataset-wide references that let a metric score any chunk of episodes alone.
 
+    Each reference is computed from the whole batch the first time a metric reads it and
+    kept in `shared` (one dict for every segment of a batch, see `dataset_context`), so a
+    metric pays only for what it reads, and once per batch.
+
     Attributes:
+        motion_channels: the state channels that move (`motion_channels`).
         gripper_open: the open gripper reading: the median first reading when episodes
             start open; when they start closed at rest, the median reading just before
             the grasp.
@@ -94,16 +109,47 @@ class DatasetContext:
         median_source_length: median length of this segment before truncation.
     """
 
-    gripper_open: float
-    gripper_span: float
-    gripper_hold: float
-    action_low: np.ndarray
-    action_high: np.ndarray
-    median_source_length: float
+    def __init__(self, batch: EpisodeBatch, phase: Phase | None, shared: dict | None = None):
+        self._batch = batch
+        self._phase = phase
+        self._shared = {} if shared is None else shared
+
+    def _get(self, key, compute):
+        if key not in self._shared:
+            self._shared[key] = compute(self._batch)
+        return self._shared[key]
+
+    @property
+    def motion_channels(self) -> np.ndarray:
+        return self._get("motion_channels", motion_channels)
+
+    @property
+    def gripper_open(self) -> float:
+        return self._get("gripper_levels", _gripper_levels)["gripper_open"]
+
+    @property
+    def gripper_span(self) -> float:
+        return self._get("gripper_levels", _gripper_levels)["gripper_span"]
+
+    @property
+    def gripper_hold(self) -> float:
+        return self._get("gripper_levels", _gripper_levels)["gripper_hold"]
+
+    @property
+    def action_low(self) -> np.ndarray:
+        return self._get("action_range", _action_range)[0]
+
+    @property
+    def action_high(self) -> np.ndarray:
+        return self._get("action_range", _action_range)[1]
+
+    @property
+    def median_source_length(self) -> float:
+        phase = self._phase
+        return self._get(("median_source_length", phase), lambda b: float(np.median(_source_lengths(b, phase))))
 
 
-def action_and_gripper_ranges(batch: EpisodeBatch) -> dict:
-    """The parts of `DatasetContext` that do not depend on the segment."""
+def _gripper_levels(batch: EpisodeBatch) -> dict:
     hold = float("nan")
     if batch.gripper is not None:
         g = batch.gripper
@@ -115,36 +161,76 @@ def action_and_gripper_ranges(batch: EpisodeBatch) -> dict:
             open_level, hold = float(levels["open"]), float(levels["hold"])
     else:
         open_level, span = float("nan"), 0.0
-    return {
-        "gripper_open": open_level,
-        "gripper_span": span,
-        "gripper_hold": hold,
-        "action_low": batch.actions.min(axis=(0, 1)).astype(np.float64),
-        "action_high": batch.actions.max(axis=(0, 1)).astype(np.float64),
-    }
+    return {"gripper_open": open_level, "gripper_span": span, "gripper_hold": hold}
 
 
-def dataset_context(batch: EpisodeBatch, phase: Phase | None, ranges: dict | None = None) -> DatasetContext:
-    """The `DatasetContext` of `phase` (None: whole trajectory) over every episode of
-    `batch`; pass `ranges` from `action_and_gripper_ranges` to reuse them across phases."""
+def _action_range(batch: EpisodeBatch) -> tuple[np.ndarray, np.ndarray]:
+    """(low, high) of each action channel over every frame of every episode."""
+    # Reducing over episodes first runs along whole rows of T x Da values, which NumPy
+    # does many times faster than along a last axis only Da wide; min and max are exact,
+    # so the order changes nothing.
+    num, frames, dims = batch.actions.shape
+    rows = batch.actions.reshape(num, frames * dims)
+    low = rows.min(axis=0).reshape(frames, dims).min(axis=0)
+    high = rows.max(axis=0).reshape(frames, dims).max(axis=0)
+    return low.astype(np.float64), high.astype(np.float64)
+
+
+def _source_lengths(batch: EpisodeBatch, phase: Phase | None) -> np.ndarray:
     if phase is None:
-        source = batch.lengths
-    else:
-        source = batch.bounds[:, phase, 1] - batch.bounds[:, phase, 0]
-    ranges = action_and_gripper_ranges(batch) if ranges is None else ranges
-    return DatasetContext(**ranges, median_source_length=float(np.median(source)))
+        return batch.lengths
+    return batch.bounds[:, phase, 1] - batch.bounds[:, phase, 0]
 
 
-def motion_channels(batch: EpisodeBatch) -> np.ndarray:
+def action_and_gripper_ranges(batch: EpisodeBatch) -> dict:
+    """The parts of `DatasetContext` that do not depend on the segment, as plain values."""
+    low, high = _action_range(batch)
+    return {**_gripper_levels(batch), "action_low": low, "action_high": high}
+
+
+def dataset_context(batch: EpisodeBatch, phase: Phase | None, shared: dict | None = None) -> DatasetContext:
+    """The `DatasetContext` of `phase` (None: whole trajectory) over every episode of
+    `batch`. Contexts given the same `shared` dict compute each reference once between
+    them (pass one dict for every segment of a batch)."""
+    return DatasetContext(batch, phase, shared)
+
+
+def _fold(values: np.ndarray, op: np.ufunc) -> np.ndarray:
+    """`op` (np.maximum or np.minimum) reduced over axis 1 of (E, T, D) `values`.
+
+    NumPy reduces a middle axis along rows only D wide; halving the frames instead, each
+    step one `op` on two contiguous blocks, is several times faster and, for an exact
+    operation like min or max, gives the same result.
+    """
+    while values.shape[1] > 1:
+        half = values.shape[1] // 2
+        folded = op(values[:, :half], values[:, half : 2 * half])
+        if values.shape[1] % 2:
+            op(folded[:, 0], values[:, -1], out=folded[:, 0])
+        values = folded
+    return values[:, 0]
+
+
+def motion_channels(batch: EpisodeBatch, chunk: int = 256) -> np.ndarray:
     """State channels that move within at least one episode, gripper and phase channels
-    excluded: positions of the arm, not constants such as an initial object position."""
-    spread = batch.states.max(axis=1) - batch.states.min(axis=1)
-    moving = (spread > 1e-9).any(axis=0)
-    keep = [
-        i
-        for i, name in enumerate(batch.state_names)
-        if moving[i] and i != batch.gripper_channel and "phase" not in name.lower()
+    excluded: positions of the arm, not constants such as an initial object position.
+
+    Moving means a range above 1e-9 within an episode. Episodes are read a chunk at a
+    time, and only for the channels not yet seen moving, so an arm that moves in the first
+    episodes costs one chunk."""
+    candidates = [
+        i for i, name in enumerate(batch.state_names) if i != batch.gripper_channel and "phase" not in name.lower()
     ]
+    undecided = np.asarray(candidates, dtype=np.int64)
+    moving: list[int] = []
+    for start in range(0, batch.num_episodes, chunk):
+        if not undecided.size:
+            break
+        part = batch.states[start : start + chunk][:, :, undecided]
+        moves = (_fold(part, np.maximum) - _fold(part, np.minimum) > 1e-9).any(axis=0)
+        moving += undecided[moves].tolist()
+        undecided = undecided[~moves]
+    keep = sorted(moving)
     if not keep:
         keep = [i for i in range(len(batch.state_names)) if i != batch.gripper_channel] or [0]
     return np.asarray(keep, dtype=np.int64)
@@ -154,13 +240,12 @@ def make_segments(
     batch: EpisodeBatch,
     phase: Phase | None,
     rows: slice | np.ndarray = slice(None),
-    motion: np.ndarray | None = None,
     context: DatasetContext | None = None,
 ) -> Segments:
     """The segments of `phase` (None: the whole truncated trajectory) for episodes `rows`.
 
-    `motion` and `context` default to those of the whole batch; pass them when building
-    the segments chunk by chunk so that they are computed once.
+    `context` defaults to that of the whole batch; pass one when building the segments
+    chunk by chunk so that its references are computed once.
     """
     bounds = batch.bounds[rows]
     num = bounds.shape[0]
@@ -195,7 +280,6 @@ def make_segments(
         length=length.astype(np.int64),
         source_length=np.asarray(source, dtype=np.int64),
         gripper_channel=batch.gripper_channel,
-        motion_channels=motion_channels(batch) if motion is None else motion,
         fps=batch.fps,
         context=dataset_context(batch, phase) if context is None else context,
         gripper=gripper,

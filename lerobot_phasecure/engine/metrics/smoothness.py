@@ -15,6 +15,7 @@ from lerobot_phasecure.engine.metrics.base import Metric, Segments
 PAD_LEVEL = 4
 CUTOFF_HZ = 10.0
 AMPLITUDE_THRESHOLD = 0.05
+BLOCK_BINS = 1 << 17  # spectrum values transformed at once (1 MB of magnitudes)
 
 
 def _nfft(n: np.ndarray | int) -> np.ndarray:
@@ -33,28 +34,31 @@ def _arc_length(spectrum: np.ndarray, freqs: np.ndarray, fc: float, amp_th: floa
     """
     peak = spectrum.max(axis=1)
     moving = np.isfinite(peak) & (peak > 0)
-    sel = freqs <= fc
-    mag = spectrum if sel.all() else spectrum[:, sel]
-    f = freqs[sel]
+    # The frequencies ascend, so the bins up to the cut-off are a leading slice (a view).
+    k = int(np.count_nonzero(freqs <= fc))
+    mag = spectrum[:, :k]
+    f = freqs[:k]
     with np.errstate(invalid="ignore", divide="ignore"):
         mag /= peak[:, None]
     above = mag >= amp_th
-    k = mag.shape[1]
     first = above.argmax(axis=1)
     # The last bin above threshold; argmax on a contiguous reversed copy is much faster
     # than on a reversed view.
     last = k - 1 - np.ascontiguousarray(above[:, ::-1]).argmax(axis=1)
     width = f[last] - f[first]
     step = f[1] - f[0] if k > 1 else 0.0
-    # Arc length from bin `first` to bin `last` = difference of a running sum of steps.
+    # Arc length from bin `first` to bin `last` = difference of a running sum of steps:
+    # running[j], the sum of the first j steps, is cumsum[j - 1] (and 0 for j = 0).
     steps = np.diff(mag, axis=1)
     np.square(steps, out=steps)
     with np.errstate(invalid="ignore", divide="ignore"):
         steps += ((step / width) ** 2)[:, None]
     np.sqrt(steps, out=steps)
-    running = np.concatenate([np.zeros((len(steps), 1)), np.cumsum(steps, axis=1)], axis=1)
+    np.cumsum(steps, axis=1, out=steps)
     rows = np.arange(len(mag))
-    arc = running[rows, last] - running[rows, first]
+    arc = np.zeros(len(mag))
+    if k > 1:  # one bin below the cut-off has no arc
+        arc = steps[rows, last - 1] - np.where(first > 0, steps[rows, first - 1], 0.0)
     out = -np.where(last > first, arc, 0.0)
     out[~moving] = np.nan  # no movement: undefined
     return out
@@ -89,25 +93,32 @@ def sparc_batch(
 ) -> np.ndarray:
     """`sparc` of each row of a left-aligned, zero-padded (E, L) batch of speed profiles.
 
-    Rows are grouped by FFT length (a power of two, so few groups) and transformed together.
-    Equal to calling `sparc(speed[i, :length[i]], fs)` row by row.
+    Rows are grouped by FFT length (a power of two, so few groups) and transformed a block
+    of rows at a time, small enough (BLOCK_BINS spectrum values) that the transform and
+    the arc length that reads it stay in the processor's cache; a whole group at once
+    would stream every intermediate array through main memory. Equal to calling
+    `sparc(speed[i, :length[i]], fs)` row by row.
     """
     speed = np.asarray(speed, dtype=np.float64)
     length = np.asarray(length)
     out = np.full(speed.shape[0], np.nan)
     nfft = _nfft(length)
     for n in np.unique(nfft[length > 0]):
+        n = int(n)
         rows = np.flatnonzero((nfft == n) & (length > 0))
         # For real input the spectrum is symmetric: the one-sided transform holds every
         # bin up to Nyquist and the same maximum. Bins above Nyquist are only needed
         # when the cut-off lies beyond it.
-        if fc <= fs / 2:
-            spectrum = np.abs(np.fft.rfft(speed[rows], int(n), axis=1))
-            freqs = np.arange(spectrum.shape[1]) * fs / n
-        else:
-            spectrum = np.abs(np.fft.fft(speed[rows], int(n), axis=1))
-            freqs = np.arange(int(n)) * fs / n
-        out[rows] = _arc_length(spectrum, freqs, fc, amp_th)
+        one_sided = fc <= fs / 2
+        freqs = np.arange(n // 2 + 1 if one_sided else n) * fs / n
+        # No row is longer than its FFT, so only the first n frames are transformed.
+        frames = min(speed.shape[1], n)
+        block = max(1, BLOCK_BINS // n)
+        for start in range(0, rows.size, block):
+            part = rows[start : start + block]
+            signal = speed[part, :frames]
+            spectrum = np.abs(np.fft.rfft(signal, n, axis=1) if one_sided else np.fft.fft(signal, n, axis=1))
+            out[part] = _arc_length(spectrum, freqs, fc, amp_th)
     return out
 
 
