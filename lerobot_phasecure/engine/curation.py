@@ -41,6 +41,7 @@ from lerobot_phasecure.engine.strategies import (
     keep_count,
     make_plan,
     rank_normalise,
+    ranking,
     segment_name,
     select_top,
 )
@@ -239,7 +240,7 @@ def curate(
     if count > batch.num_episodes:
         raise CurationConfigError(f"keep={count} is more than the {batch.num_episodes} episodes to rank.")
     segmented = batch.segmented
-    unsegmented = {int(e): str(r) for e, r in zip(batch.episode_index, batch.unsegmented) if r}
+    unsegmented = {int(batch.episode_index[i]): str(batch.unsegmented[i]) for i in np.flatnonzero(~segmented)}
     uses_phases = any(p is not None for p, _ in plan.assignments)
     if uses_phases and not segmented.any():
         why = sorted(set(unsegmented.values()))
@@ -276,7 +277,9 @@ def curate(
         table[f"frames.{phase.name}"] = batch.bounds[:, phase, 1] - batch.bounds[:, phase, 0]
     table["grasp_frame"] = batch.events[:, 0]
     table["release_frame"] = batch.events[:, 1]
-    table["unsegmented"] = batch.unsegmented.astype(str)
+    # An object array of str goes into the table as it is; anything else becomes str.
+    reasons = batch.unsegmented
+    table["unsegmented"] = reasons if reasons.dtype == object else reasons.astype(str)
     used_directions = {}
     for (phase, name), values in scores.items():
         key = f"{segment_name(phase)}.{name}"
@@ -326,14 +329,14 @@ def curate(
             np.isfinite(evidence), evidence, np.nanmin(evidence) if np.isfinite(evidence).any() else 0.0
         )
         count, keep_rule = auto_keep_count(evidence.mean(axis=1))
-    kept = select_top(agg, batch.episode_index, count)
+    order = ranking(agg, batch.episode_index)
+    kept = select_top(agg, batch.episode_index, count, order)
     table["aggregate"] = agg
-    order = np.lexsort((batch.episode_index, -agg))
     position = np.empty(batch.num_episodes, dtype=np.int64)
     position[order] = np.arange(1, batch.num_episodes + 1)
     table["position"] = position
     names = [segment_name(p) for p, _ in plan.assignments]
-    table["lowest_segment"] = np.array(names, dtype=object)[ranks.argmin(axis=1)].astype(str)
+    table["lowest_segment"] = np.array(names, dtype=object)[ranks.argmin(axis=1)]
     table["kept"] = kept
     frame = pd.DataFrame(table)
 
@@ -364,8 +367,8 @@ def curate(
         "dataset": None if batch.root is None else str(batch.root),
     }
     return CurationResult(
-        kept_episodes=sorted(int(e) for e in batch.episode_index[kept]),
-        dropped_episodes=sorted(int(e) for e in batch.episode_index[~kept]),
+        kept_episodes=np.sort(batch.episode_index[kept]).tolist(),
+        dropped_episodes=np.sort(batch.episode_index[~kept]).tolist(),
         scores=frame,
         settings=settings,
         batch=batch,

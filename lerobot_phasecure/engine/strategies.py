@@ -303,9 +303,18 @@ def aggregate_ranks(ranks: np.ndarray, how: str = "mean", weights: np.ndarray | 
     raise CurationConfigError(f"Unknown aggregate {how!r}. Aggregates are: {', '.join(AGGREGATES)}.")
 
 
-def select_top(aggregate: np.ndarray, episode_index: np.ndarray, count: int) -> np.ndarray:
-    """Boolean mask of the `count` best episodes; ties go to the lower episode index."""
-    order = np.lexsort((episode_index, -aggregate))
+def ranking(aggregate: np.ndarray, episode_index: np.ndarray) -> np.ndarray:
+    """Positions of the episodes from best to worst aggregate; ties go to the lower
+    episode index."""
+    return np.lexsort((episode_index, -aggregate))
+
+
+def select_top(
+    aggregate: np.ndarray, episode_index: np.ndarray, count: int, order: np.ndarray | None = None
+) -> np.ndarray:
+    """Boolean mask of the `count` best episodes; ties go to the lower episode index.
+    Pass `order`, the `ranking` of the same aggregate, when it is already at hand."""
+    order = ranking(aggregate, episode_index) if order is None else order
     kept = np.zeros(aggregate.shape[0], dtype=bool)
     kept[order[:count]] = True
     return kept

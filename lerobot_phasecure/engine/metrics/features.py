@@ -20,7 +20,7 @@ def trajectory_features(segments: Segments, points: int = POINTS) -> np.ndarray:
     channels = list(segments.motion_channels)
     if segments.gripper_channel is not None:
         channels.append(segments.gripper_channel)
-    states = segments.resampled(segments.states[:, :, channels], points)
+    states = segments.resampled(segments.states, points)[:, :, channels]
     actions = segments.resampled(segments.actions, points)
     speed = segments.speed()
     steps = np.maximum(segments.length - 1, 1)

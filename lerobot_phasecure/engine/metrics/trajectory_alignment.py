@@ -22,7 +22,7 @@ class TrajectoryAlignment(Metric):
         self.points = points
 
     def describe(self, segments: Segments) -> np.ndarray:
-        path = segments.resampled(segments.states[:, :, segments.motion_channels], self.points)
+        path = segments.resampled(segments.states, self.points)[:, :, segments.motion_channels]
         return nan_rows(path.reshape(segments.num, -1), segments)
 
     def fit(self, descriptions: np.ndarray) -> "TrajectoryAlignment":
