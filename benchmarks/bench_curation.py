@@ -92,6 +92,7 @@ def _resample(values: np.ndarray, points: int) -> np.ndarray:
 
 
 def loop_gripper_timing(batch: EpisodeBatch) -> np.ndarray:
+    """Longest closed stretch (gaps under 3 frames closed) over the episode's length."""
     g = batch.gripper
     open_level, span = np.median(g[:, 0]), g.max() - g.min()
     out = np.empty(batch.num_episodes)
@@ -103,6 +104,8 @@ def loop_gripper_timing(batch: EpisodeBatch) -> np.ndarray:
 
 
 def loop_smoothness(batch: EpisodeBatch) -> np.ndarray:
+    """SPARC: the paper's 10 Hz cut-off and 0.05 threshold, frequency steps normalised by
+    the band's width (so each is 1 / (bins - 1))."""
     motion = _moving_channels(batch)
     out = np.empty(batch.num_episodes)
     for i in range(batch.num_episodes):
@@ -117,6 +120,7 @@ def loop_smoothness(batch: EpisodeBatch) -> np.ndarray:
 
 
 def loop_action_entropy(batch: EpisodeBatch, bins: int = 16) -> np.ndarray:
+    """Minus the mean over channels of the entropy of 16 bins spanning the dataset's range."""
     low = np.min([a.min(axis=0) for a in batch.actions], axis=0).astype(np.float64)
     high = np.max([a.max(axis=0) for a in batch.actions], axis=0).astype(np.float64)
     scale = (bins / np.where(high > low, high - low, 1.0)).astype(np.float32)
@@ -130,6 +134,7 @@ def loop_action_entropy(batch: EpisodeBatch, bins: int = 16) -> np.ndarray:
 
 
 def loop_trajectory_alignment(batch: EpisodeBatch, points: int = 32) -> np.ndarray:
+    """Minus the RMS distance of the z-scored path from the per-point median path."""
     motion = _moving_channels(batch)
     paths = np.stack([_resample(s[:, motion], points) for s in batch.states])
     mean, std = paths.reshape(-1, motion.size).mean(axis=0), paths.reshape(-1, motion.size).std(axis=0)
