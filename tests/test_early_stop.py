@@ -13,6 +13,8 @@ from lerobot_phasecure.testbed.expert import ScriptedExpert
 from lerobot_phasecure.testbed.generate import DefectivePolicy
 from lerobot_phasecure.testbed.rollout import run_episode
 
+pytestmark = pytest.mark.libero
+
 
 @pytest.fixture(scope="module")
 def env():

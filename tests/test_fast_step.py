@@ -10,6 +10,8 @@ from lerobot_phasecure.testbed.env import LiberoPickPlaceEnv
 from lerobot_phasecure.testbed.expert import ScriptedExpert
 from lerobot_phasecure.testbed.rollout import run_episode
 
+pytestmark = pytest.mark.libero
+
 TASKS = ["libero_object_0", "libero_spatial_0", "libero_goal_8"]
 STEPS = 400
 
