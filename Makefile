@@ -36,8 +36,10 @@ test: lint
 test-fast: lint
 	$(PY) -m pytest -m "not libero and not slow"
 
+# Every benchmark but bench_cells.py, which re-runs 30 committed experiment cells (about 45 min
+# on 2 cores) and needs the paper's datasets.
 bench: setup
-	for b in benchmarks/bench_*.py; do $(PY) $$b || exit 1; done
+	for b in $(filter-out benchmarks/bench_cells.py,$(wildcard benchmarks/bench_*.py)); do $(PY) $$b || exit 1; done
 
 clean:
 	rm -rf $(VENV) outputs
