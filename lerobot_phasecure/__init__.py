@@ -8,6 +8,8 @@ or over the whole trajectory.
 
 from __future__ import annotations
 
+import importlib
+
 __version__ = "0.1.0"
 
 # Imported lazily so that LeRobot's start-up import of the plugin stays cheap.
@@ -27,7 +29,5 @@ __all__ = ["__version__", *_EXPORTS]
 
 def __getattr__(name: str):
     if name in _EXPORTS:
-        import importlib
-
         return getattr(importlib.import_module(_EXPORTS[name]), name)
     raise AttributeError(f"module 'lerobot_phasecure' has no attribute {name!r}")

@@ -1,7 +1,9 @@
-"""The package's shape: no import cycles, every folder says what it is, and the public
-entry points still import. Read from the source with `ast`, nothing imported."""
+"""The package's shape: no import cycles, function-level imports only where they keep an
+import light, every folder says what it is, and the public entry points still import.
+Read from the source with `ast`, nothing imported."""
 
 import ast
+import functools
 from pathlib import Path
 
 import lerobot_phasecure
@@ -15,22 +17,46 @@ def module_name(path: Path) -> str:
     return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
 
 
+MODULES = {module_name(p): p for p in PACKAGE.rglob("*.py")}
+
+
+def own_module(target: str) -> str | None:
+    """The longest package module that a dotted import name names (None: not ours)."""
+    while target and target not in MODULES:
+        target = target.rpartition(".")[0]
+    return target or None
+
+
+@functools.cache
+def imports(module: str) -> list[tuple[ast.stmt, bool, list[str]]]:
+    """Every import statement of `module`: (node, inside a function, the dotted names it
+    imports: `from a.b import c` names a.b and a.b.c, as c may be a module)."""
+    found = []
+
+    def visit(node: ast.AST, in_function: bool) -> None:
+        for child in ast.iter_child_nodes(node):
+            if isinstance(child, ast.Import):
+                found.append((child, in_function, [a.name for a in child.names]))
+            elif isinstance(child, ast.ImportFrom):
+                base = child.module or ""
+                if child.level:  # relative: from the module's package
+                    package = module if MODULES[module].name == "__init__.py" else module.rpartition(".")[0]
+                    package = package.rsplit(".", child.level - 1)[0] if child.level > 1 else package
+                    base = f"{package}.{base}" if base else package
+                found.append((child, in_function, [base] + [f"{base}.{a.name}" for a in child.names]))
+            visit(child, in_function or isinstance(child, (ast.FunctionDef, ast.AsyncFunctionDef, ast.Lambda)))
+
+    visit(ast.parse(MODULES[module].read_text()), False)
+    return found
+
+
 def import_graph() -> dict[str, set[str]]:
     """module -> the package modules it imports, at any level (a function-level import is
     still an edge: it hides a cycle, it does not remove it)."""
-    modules = {module_name(p): p for p in PACKAGE.rglob("*.py")}
-    graph: dict[str, set[str]] = {m: set() for m in modules}
-    for name, path in modules.items():
-        for node in ast.walk(ast.parse(path.read_text())):
-            targets = []
-            if isinstance(node, ast.Import):
-                targets = [a.name for a in node.names]
-            elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
-                targets = [node.module] + [f"{node.module}.{a.name}" for a in node.names]
-            for target in targets:
-                # the longest package module that the import names
-                while target and target not in modules:
-                    target = target.rpartition(".")[0]
+    graph: dict[str, set[str]] = {m: set() for m in MODULES}
+    for name in MODULES:
+        for _, _, targets in imports(name):
+            for target in filter(None, map(own_module, targets)):
                 if target.startswith(NAME + ".") and target != name and not name.startswith(target + "."):
                     graph[name].add(target)
     return graph
@@ -105,3 +131,96 @@ def test_curate_the_command_line_and_the_filter_share_one_set_of_defaults():
     assert fields["filter_keep"] == curation.keep_fraction and fields["filter_aggregate"] == curation.aggregate
     for name in ("state_key", "action_key", "phase_key", "gripper_channel", "truncate"):
         assert fields[f"filter_{name}"] == getattr(reading, name), name
+
+
+# --- function-level imports ---------------------------------------------------------------
+# A function may import a module of these packages where its own module has not already
+# imported that module at the top: heavy to import (torch and LeRobot take seconds, the
+# others tenths) or optional extras (ray, LIBERO and its simulator). numpy is one because
+# `import lerobot_phasecure` and `phasecure --help` import none of these.
+HEAVY = {
+    "torch", "lerobot", "libero", "robosuite", "mujoco", "numba", "ray", "sklearn", "scipy",
+    "matplotlib", "datasets", "pyarrow", "pandas", "draccus", "numpy",
+}  # fmt: skip
+
+# An own module may be imported lazily where it (with what it imports at its top) brings
+# in a heavy module that the importing module does not. Every other function-level import
+# is listed here, (module, imported module) -> why it stays in its function.
+FROZEN = "belongs at the module top; the file is left unedited while experiments run from it"
+LAZY_IMPORTS = {
+    ("lerobot_phasecure.experiments.cells", "importlib.metadata"): FROZEN,
+    ("lerobot_phasecure.experiments.cells", "lerobot_phasecure.testbed.config"): FROZEN,
+    ("lerobot_phasecure.experiments.cells", "numpy"): FROZEN,
+    ("lerobot_phasecure.experiments.keep_auto_closed_loop", "lerobot_phasecure.engine.episodes"): FROZEN,
+    ("lerobot_phasecure.experiments.keep_auto_closed_loop", "multiprocessing"): FROZEN,
+    ("lerobot_phasecure.testbed.evaluate", "json"): FROZEN,
+    ("lerobot_phasecure.testbed.evaluate", "dataclasses"): FROZEN,
+    ("lerobot_phasecure.testbed.evaluate", "tqdm.auto"): FROZEN,
+}
+
+
+@functools.cache
+def top_level_imports(module: str) -> frozenset[str]:
+    """The third-party modules that importing `module` imports through this package: its
+    own top-level imports, its packages' and those of the package modules they import."""
+    found: set[str] = set()
+    todo, seen = [module], set()
+    while todo:
+        current = todo.pop()
+        if current in seen:
+            continue
+        seen.add(current)
+        parts = current.split(".")
+        todo += [".".join(parts[:i]) for i in range(1, len(parts))]
+        for _, in_function, targets in imports(current):
+            if in_function:
+                continue
+            ours = {own_module(t) for t in targets} - {None}
+            if ours:
+                todo += ours
+            else:
+                found.update(targets)
+    return frozenset(found)
+
+
+def heavy(modules: set[str]) -> set[str]:
+    return {m for m in modules if m.split(".")[0] in HEAVY}
+
+
+def function_level_imports() -> list[tuple[str, str, list[str], int]]:
+    """(module, imported module, the dotted names, line) of every import inside a function."""
+    out = []
+    for module in sorted(MODULES):
+        for node, in_function, targets in imports(module):
+            if in_function:
+                out.append((module, targets[0], targets, node.lineno))
+    return out
+
+
+def unjustified_lazy_imports() -> list[str]:
+    """The function-level imports that bring in no heavy module and are not listed."""
+    wrong = []
+    for module, imported, targets, line in function_level_imports():
+        if (module, imported) in LAZY_IMPORTS:
+            continue
+        already = heavy(top_level_imports(module))
+        ours = {own_module(t) for t in targets} - {None}
+        if ours:
+            brings = set().union(*(heavy(top_level_imports(t)) for t in ours)) - already
+        else:
+            brings = heavy(set(targets)) - already
+        if not brings:
+            wrong.append(f"{module}:{line} imports {imported} inside a function")
+    return wrong
+
+
+def test_function_level_imports_are_of_heavy_or_optional_modules_or_listed_with_a_reason():
+    wrong = unjustified_lazy_imports()
+    assert not wrong, (
+        "Move these imports to the module top, or add them to LAZY_IMPORTS with the reason:\n" + "\n".join(wrong)
+    )
+
+
+def test_every_listed_lazy_import_still_exists():
+    found = {(module, imported) for module, imported, _, _ in function_level_imports()}
+    assert not set(LAZY_IMPORTS) - found, sorted(set(LAZY_IMPORTS) - found)

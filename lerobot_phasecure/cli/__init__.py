@@ -11,6 +11,8 @@ import logging
 import os
 import sys
 
+from lerobot_phasecure.engine.errors import UsageError
+
 # name -> ("module:function", one-line help). Modules are imported only when their
 # subcommand runs, so `phasecure score` does not pay for importing the simulator.
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
@@ -48,9 +50,8 @@ def _usage() -> str:
 
 
 def _input_errors() -> tuple[type[BaseException], ...]:
-    """The exceptions that mean bad input, not a bug."""
-    from lerobot_phasecure.engine.errors import UsageError
-
+    """The exceptions that mean bad input, not a bug (imported only when a subcommand
+    fails: `phasecure --help` must not pay for the filter's numpy or for draccus)."""
     errors: list[type[BaseException]] = [UsageError, FileExistsError]
     try:
         from lerobot_phasecure.integration.filter import FilterError

@@ -11,6 +11,7 @@ from lerobot_phasecure.cli import quiet_lerobot
 from lerobot_phasecure.cli.configs import CurateConfig
 from lerobot_phasecure.engine.curation import CurationResult, curate
 from lerobot_phasecure.engine.diagnostics import load_ground_truth
+from lerobot_phasecure.engine.episodes import resolve_root
 from lerobot_phasecure.engine.errors import UsageError
 from lerobot_phasecure.engine.export import PROVENANCE_DIR, push_curated_dataset, write_curated_dataset
 from lerobot_phasecure.engine.io import check_output_root
@@ -52,8 +53,6 @@ def run(cfg: CurateConfig) -> Path:
     source = cfg.dataset.location()
     if not cfg.output_root:
         raise UsageError("Give the curated dataset's root: --output_root=PATH (a new folder).")
-    from lerobot_phasecure.engine.episodes import resolve_root
-
     # Refuse a bad output before any scoring work.
     check_output_root(Path(cfg.output_root), sources=[resolve_root(source)], overwrite=cfg.overwrite)
     result = curate(source, **cfg.curation.curate_kwargs(), **cfg.dataset.read_kwargs(), progress=True)

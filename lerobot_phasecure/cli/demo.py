@@ -34,6 +34,8 @@ class DemoConfig:
 def main(cfg: DemoConfig) -> None:
     logging.basicConfig(level=logging.WARNING)
     quiet_lerobot()
+    # Imported when the demo runs: `phasecure demo --help` must not pay for the scoring and
+    # experiment stack (numpy, pandas, scikit-learn, scipy).
     from lerobot_phasecure.cli import curate as curate_script
     from lerobot_phasecure.cli import score as score_script
     from lerobot_phasecure.cli.configs import CurateConfig, CurationSettings, DatasetSource, ScoreConfig

@@ -37,16 +37,16 @@ class ReproduceConfig:
 @draccus.wrap()
 def main(cfg: ReproduceConfig) -> None:
     logging.basicConfig(level=logging.WARNING)
+    # Imported when the command runs: `phasecure reproduce --help` must not pay for the
+    # experiment stack (numpy, pandas, scikit-learn, scipy).
     from lerobot_phasecure.experiments.config import load_experiment
-    from lerobot_phasecure.experiments.runner import collect_results, run_experiment
+    from lerobot_phasecure.experiments.detection import write_detection
+    from lerobot_phasecure.experiments.runner import collect_results, ensure_datasets, run_experiment
 
     if cfg.executor not in ("local", "ray"):
         raise ValueError(f"Unknown executor {cfg.executor!r}; use local or ray.")
     experiment = load_experiment(cfg.config)
     if cfg.detection_only:
-        from lerobot_phasecure.experiments.detection import write_detection
-        from lerobot_phasecure.experiments.runner import ensure_datasets
-
         ensure_datasets(experiment, cfg.workers)
         print(write_detection(experiment, cfg.results_dir).to_string(index=False))
         return

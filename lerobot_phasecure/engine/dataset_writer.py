@@ -40,11 +40,16 @@ records, `get_hf_features_from_features` (`lerobot.datasets.feature_utils`).
 
 from __future__ import annotations
 
+import ast
+import importlib
+import importlib.util
 import json
 import logging
 import shutil
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pandas as pd
@@ -217,7 +222,8 @@ def _output_schema(source: pa.Schema, out_features: dict, extra: set[str]) -> pa
     hf = json.loads(source.metadata[b"huggingface"]) if source.metadata and b"huggingface" in source.metadata else None
     simple = all(tuple(out_features[k]["shape"]) == (1,) for k in extra)
     if hf is None or not simple or any(k not in hf["info"]["features"] for k in names if k not in extra):
-        # Not the layout LeRobot records: build the schema with LeRobot itself.
+        # Not the layout LeRobot records: build the schema with LeRobot itself (imported only
+        # here: it imports torch, which a copy of a recorded layout never needs).
         from lerobot.datasets.feature_utils import get_hf_features_from_features
 
         built = get_hf_features_from_features(
@@ -255,8 +261,6 @@ _stats_cache: dict[str, object] = {}
 
 def _lazy_attribute(module: str, name: str):
     def call(*args, **kwargs):
-        import importlib
-
         return getattr(importlib.import_module(module), name)(*args, **kwargs)
 
     call.__name__ = name
@@ -264,8 +268,6 @@ def _lazy_attribute(module: str, name: str):
 
 
 def _load_stats_from_source(path: Path) -> dict:
-    import ast
-
     tree = ast.parse(path.read_text(), filename=str(path))
     defs: dict[str, ast.stmt] = {}
     imports: dict[str, ast.stmt] = {}
@@ -320,10 +322,6 @@ def _load_stats_from_source(path: Path) -> dict:
 def lerobot_stats_functions():
     """LeRobot's `aggregate_stats` and `compute_episode_stats` (a namespace with both, and
     `origin`: "module" when from the imported module, else the source file read)."""
-    import importlib.util
-    import sys
-    from types import SimpleNamespace
-
     module = sys.modules.get("lerobot.datasets.compute_stats")
     if module is None and "functions" not in _stats_cache:
         try:

@@ -44,6 +44,8 @@ def detection_auroc(scores: np.ndarray, defective: np.ndarray) -> float:
     clean, bad = scores[~defective], scores[defective]
     if clean.size == 0 or bad.size == 0:
         return float("nan")
+    # scipy.stats is imported for an AUROC only: the dataset generator imports this module
+    # for the ground-truth file alone.
     from scipy.stats import rankdata
 
     ranks = rankdata(np.concatenate([clean, bad]))

@@ -129,6 +129,7 @@ def resolve_root(dataset: str | Path) -> Path:
     path = Path(dataset).expanduser()
     candidates = [path]
     if not path.is_absolute() and "/" in str(dataset) and not path.exists():
+        # LeRobot (and draccus) only for a hub id: reading a local dataset does not need it.
         from lerobot.utils.constants import HF_LEROBOT_HOME
 
         candidates.append(Path(HF_LEROBOT_HOME) / str(dataset))

@@ -7,10 +7,14 @@ import logging
 import shutil
 from pathlib import Path
 
+import numpy as np
+
+from lerobot_phasecure import __version__
+from lerobot_phasecure.engine import dataset_writer  # called by attribute: replaceable in tests
 from lerobot_phasecure.engine.curation import CurationResult
 from lerobot_phasecure.engine.episodes import DatasetError, read_info, resolve_root
 from lerobot_phasecure.engine.io import atomic_directory, atomic_write_frame, atomic_write_text, check_output_root
-from lerobot_phasecure.engine.phases import PHASE_KEY
+from lerobot_phasecure.engine.phases import NUM_PHASES, PHASE_KEY
 
 PROVENANCE_DIR = "phasecure"
 
@@ -27,10 +31,6 @@ PHASE_FEATURE = {"dtype": "int64", "shape": [1], "names": ["phase"]}
 
 def _phase_feature(phase_labels: dict, kept: list[int]) -> dict:
     """`phase_labels` checked and shaped as the fast writer's `extra_features` entry."""
-    import numpy as np
-
-    from lerobot_phasecure.engine.phases import NUM_PHASES
-
     values = {}
     for ep in kept:
         if ep not in phase_labels:
@@ -79,8 +79,6 @@ def write_curated_dataset(
     Returns:
         The output root.
     """
-    from lerobot_phasecure.engine.dataset_writer import VideoDatasetError, write_episode_subset
-
     source = resolve_root(source)
     info = read_info(source)
     output = check_output_root(Path(output_root), sources=[source], overwrite=overwrite)
@@ -100,8 +98,8 @@ def write_curated_dataset(
     extra = _phase_feature(phase_labels, kept) if phase_labels is not None else None
     with atomic_directory(output) as staging:
         try:
-            write_episode_subset(source, kept, staging, repo_id, extra_features=extra)
-        except VideoDatasetError as err:
+            dataset_writer.write_episode_subset(source, kept, staging, repo_id, extra_features=extra)
+        except dataset_writer.VideoDatasetError as err:
             logging.info("%s; writing the copy with LeRobot's delete_episodes.", err)
             if staging.exists():
                 shutil.rmtree(staging)
@@ -135,10 +133,9 @@ def _write_with_delete_episodes(
 ) -> None:
     """The copy by LeRobot's `delete_episodes` (video files to cut), then, with `extra`,
     the fast writer over that copy (all its episodes kept, so its videos are copied whole)."""
+    # LeRobot's dataset classes import torch: only a video re-encode and a push need them.
     from lerobot.datasets.dataset_tools import delete_episodes
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
-
-    from lerobot_phasecure.engine.dataset_writer import write_episode_subset
 
     cut = staging.with_name("delete_episodes") if extra else staging
     dataset = LeRobotDataset(repo_id=src_repo, root=source)
@@ -151,14 +148,12 @@ def _write_with_delete_episodes(
             name: ({new: values[old] for new, old in enumerate(kept)}, feature)
             for name, (values, feature) in extra.items()
         }
-        write_episode_subset(cut, list(range(len(kept))), staging, repo_id, extra_features=remapped)
+        dataset_writer.write_episode_subset(cut, list(range(len(kept))), staging, repo_id, extra_features=remapped)
         shutil.rmtree(cut)
 
 
 def dataset_card_description(settings: dict) -> str:
     """Markdown recording how a curated dataset was made."""
-    from lerobot_phasecure import __version__
-
     lines = [
         "This dataset was curated with "
         f"lerobot-phasecure {__version__}: every episode of the source was "

@@ -14,6 +14,10 @@ from scipy.stats import spearmanr
 
 from lerobot_phasecure.engine.diagnostics import curation_diagnostics
 from lerobot_phasecure.engine.io import atomic_write_text
+from lerobot_phasecure.engine.phases import PHASE_NAMES
+
+# matplotlib is imported by the functions that draw, after the headless Agg backend is
+# chosen: the commands that import this module and write no report do not pay for it.
 
 
 def _png(fig) -> str:
@@ -33,8 +37,6 @@ def _gripper_plots(scores: pd.DataFrame, batch, plt, per_group: int = 3) -> str:
     """The gripper signal of the best kept, the worst dropped and a few unsegmented
     episodes, with the phase boundaries found, so a person can see whether the
     segmentation is right on their robot."""
-    from lerobot_phasecure.engine.phases import PHASE_NAMES
-
     if batch is None or batch.gripper_full is None:
         return ""
     by_position = scores.sort_values("position")

@@ -21,6 +21,7 @@ import numpy as np
 from scipy.stats import rankdata
 
 from lerobot_phasecure.engine.errors import UsageError
+from lerobot_phasecure.engine.io import atomic_write_text
 from lerobot_phasecure.engine.metrics import metric_names
 from lerobot_phasecure.engine.phases import PHASE_NAMES, Phase, parse_phase
 
@@ -77,6 +78,7 @@ def auto_keep_count(aggregate: np.ndarray, floor: float = AUTO_FLOOR) -> tuple[i
         (count, {"rule", "bic_one", "bic_two", "margin", "separated", "cut", "floor"}); `cut`
         is the lowest kept aggregate value.
     """
+    # scikit-learn's mixture module is imported only for keep="auto".
     from sklearn.mixture import GaussianMixture
 
     x = np.asarray(aggregate, dtype=np.float64).reshape(-1, 1)
@@ -177,8 +179,6 @@ class Selection:
         return out
 
     def save(self, path: str | Path) -> None:
-        from lerobot_phasecure.engine.io import atomic_write_text
-
         atomic_write_text(Path(path), json.dumps(self.to_dict(), indent=2) + "\n")
 
 

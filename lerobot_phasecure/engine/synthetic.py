@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from lerobot_phasecure.engine.diagnostics import GROUND_TRUTH_FILE, write_ground_truth
 from lerobot_phasecure.engine.phases import PHASE_KEY, Phase
 
 OPEN, CLOSED = 0.04, 0.0  # finger opening (m)
@@ -261,9 +262,8 @@ def write_dataset(
     name the features (a robot may call them `state` / `actions`); `extra_features` maps a
     feature name to (its LeRobot feature spec, a function (episode, frame) -> value), e.g.
     an image or a per-frame success flag."""
+    # LeRobot's dataset writer imports torch; making episodes in memory does not need it.
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
-
-    from lerobot_phasecure.engine.diagnostics import GROUND_TRUTH_FILE, write_ground_truth
 
     features = {
         state_key: {"dtype": "float32", "shape": (len(episodes.state_names),), "names": episodes.state_names},

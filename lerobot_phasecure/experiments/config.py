@@ -9,6 +9,8 @@ from pathlib import Path
 
 from lerobot_phasecure.engine.metrics import METRIC_NAMES, metric_names
 from lerobot_phasecure.engine.phases import PHASE_NAMES
+from lerobot_phasecure.testbed.config import TaskConfigError, load_task
+from lerobot_phasecure.testbed.defects import DEFECTS
 
 CONDITIONS = (
     "oracle",  # trained on the clean episodes only (the ceiling)
@@ -77,8 +79,6 @@ def _fail(where: str, message: str):
 
 
 def validate(raw: dict, where: str) -> ExperimentConfig:
-    from lerobot_phasecure.testbed.config import TaskConfigError, load_task
-
     known = set(ExperimentConfig.__dataclass_fields__)
     unknown = sorted(set(raw) - known)
     if unknown:
@@ -119,7 +119,6 @@ def validate(raw: dict, where: str) -> ExperimentConfig:
             _fail(where, f"unknown condition {condition!r}; conditions are {', '.join(CONDITIONS)}.")
     if not 0.0 <= cfg.threshold <= 1.0:
         _fail(where, f"threshold={cfg.threshold} is a success rate and must be in [0, 1].")
-    from lerobot_phasecure.testbed.defects import DEFECTS
 
     if cfg.defect not in DEFECTS:
         _fail(where, f"unknown defect {cfg.defect!r}; defects are {', '.join(DEFECTS)}.")

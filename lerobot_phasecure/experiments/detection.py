@@ -16,8 +16,12 @@ from pathlib import Path
 
 import pandas as pd
 
+from lerobot_phasecure.engine.diagnostics import load_ground_truth
+from lerobot_phasecure.engine.episodes import load_episodes
+from lerobot_phasecure.engine.phases import PHASE_NAMES
 from lerobot_phasecure.experiments.cells import Cell, curate_cell, curation_spec, dataset_dir
 from lerobot_phasecure.experiments.config import SELECTION_DEPENDENT, ExperimentConfig
+from lerobot_phasecure.experiments.tables import write_table
 
 log = logging.getLogger(__name__)
 # Conditions whose curation is a ranking, in table order; the selection-dependent ones
@@ -40,9 +44,6 @@ def _selection(results: Path, task: str) -> dict | None:
 
 def detection_frame(cfg: ExperimentConfig, results: Path) -> pd.DataFrame:
     """One row per (task, strategy): AUROC, defective kept, and the metrics it used."""
-    from lerobot_phasecure.engine.diagnostics import load_ground_truth
-    from lerobot_phasecure.engine.episodes import load_episodes
-
     rows = []
     for task in cfg.tasks:
         root = dataset_dir(cfg) / task
@@ -76,8 +77,6 @@ def detection_frame(cfg: ExperimentConfig, results: Path) -> pd.DataFrame:
 
 def _best_per_phase(batch, cfg: ExperimentConfig, truth) -> dict[str, str]:
     """Per phase, the candidate whose single-phase ranking has the highest AUROC."""
-    from lerobot_phasecure.engine.phases import PHASE_NAMES
-
     best = {}
     for phase in PHASE_NAMES:
         aurocs = {
@@ -127,7 +126,6 @@ def choice_frame(detection: pd.DataFrame) -> pd.DataFrame:
     """Per task and phase: the metric the sweep chose, the sweep-free choice, the label-best
     metric, and whether the first two agree (the sweep column empty until the task's sweep
     has finished)."""
-    from lerobot_phasecure.engine.phases import PHASE_NAMES
 
     def chosen(task, strategy):
         rows = detection[
@@ -154,8 +152,6 @@ def choice_frame(detection: pd.DataFrame) -> pd.DataFrame:
 
 def write_detection(cfg: ExperimentConfig, results_dir: str | Path = "results") -> pd.DataFrame:
     """Write `results/<name>/detection.{md,csv}` and return the table."""
-    from lerobot_phasecure.experiments.tables import write_table
-
     results = Path(results_dir) / cfg.name
     frame = _keep_absent_tasks(detection_frame(cfg, results), cfg, results / "detection.csv")
     write_table(results, "detection", frame,

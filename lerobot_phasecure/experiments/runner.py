@@ -8,12 +8,15 @@ from __future__ import annotations
 import dataclasses
 import json
 import logging
+import multiprocessing as mp
 import time
 from collections.abc import Callable, Iterable
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
 from tqdm.auto import tqdm
 
+from lerobot_phasecure.engine.episodes import load_episodes
 from lerobot_phasecure.engine.io import atomic_write_text
 from lerobot_phasecure.engine.phases import PHASE_NAMES
 from lerobot_phasecure.engine.strategies import Selection
@@ -30,7 +33,10 @@ from lerobot_phasecure.experiments.cells import (
     run_cell,
     training_key,
 )
-from lerobot_phasecure.experiments.config import SELECTION_DEPENDENT, ExperimentConfig
+from lerobot_phasecure.experiments.config import SELECTION_DEPENDENT, ExperimentConfig, ExperimentConfigError
+from lerobot_phasecure.experiments.detection import write_detection
+from lerobot_phasecure.experiments.tables import write_tables
+from lerobot_phasecure.testbed.generate import GenerateConfig, generate
 
 log = logging.getLogger(__name__)
 
@@ -121,9 +127,6 @@ class LocalExecutor:
             for job in jobs:
                 yield fn(*job)
             return
-        import multiprocessing as mp
-        from concurrent.futures import ProcessPoolExecutor, as_completed
-
         with ProcessPoolExecutor(self.workers, mp_context=mp.get_context("spawn")) as pool:
             futures = [pool.submit(fn, *job) for job in jobs]
             for future in as_completed(futures):
@@ -134,6 +137,7 @@ class RayExecutor:
     """Cells as Ray tasks on an existing cluster (`address`), or a local Ray instance."""
 
     def __init__(self, address: str | None, workers: int):
+        # Ray is the optional `ray` extra, imported only for --executor=ray.
         import ray
 
         if not ray.is_initialized():
@@ -197,8 +201,6 @@ def run_cells(
     e.g. `global:<m>` and `global` with metric m, or a thresholded phase-gating that fell
     back to uniform everywhere) is not trained again: that cell's result is written for
     it, marked `same_work_as`."""
-    from lerobot_phasecure.engine.episodes import load_episodes
-
     out: dict[Cell, dict] = {}
     jobs, waiting, followers, queued, batches = [], {}, {}, {}, {}
     twins = finished_by_training(results, {c.task for c in cells})
@@ -255,8 +257,6 @@ def select_metrics(cfg: ExperimentConfig, task: str, sweep: dict[Cell, dict]) ->
 
 
 def ensure_datasets(cfg: ExperimentConfig, workers: int) -> None:
-    from lerobot_phasecure.testbed.generate import GenerateConfig, generate
-
     generate(
         GenerateConfig(
             tasks=list(cfg.tasks),
@@ -275,8 +275,6 @@ def collect_results(cfg: ExperimentConfig, results_dir: str | Path = "results", 
     """Write the tables from the cells finished so far (of the current configuration),
     without running anything: the state of a run that is still going or was stopped.
     `add_wall_seconds` is added to the wall time recorded by earlier parts of the run."""
-    from lerobot_phasecure.experiments.tables import write_tables
-
     results = Path(results_dir) / cfg.name
     done, selections, stacks = {}, {}, {}
     for task in cfg.tasks:
@@ -320,8 +318,6 @@ def restrict(cfg: ExperimentConfig, tasks: list[str] | None, conditions: list[st
     """`cfg` with only some of its tasks and conditions (a part of a run, e.g. one task
     first). Cell keys do not depend on the rest of the configuration, so the cells a part
     runs are the cells the whole run would run."""
-    from lerobot_phasecure.experiments.config import ExperimentConfigError
-
     for name, chosen, known in (("tasks", tasks, cfg.tasks), ("conditions", conditions, cfg.conditions)):
         unknown = sorted(set(chosen or []) - set(known))
         if unknown:
@@ -349,9 +345,6 @@ def run_experiment(
 
     `only_tasks` / `only_conditions` run a part of it; the tables are then written from
     every finished cell of the whole configuration (`collect_results`)."""
-    from lerobot_phasecure.experiments.detection import write_detection
-    from lerobot_phasecure.experiments.tables import write_tables
-
     results = Path(results_dir) / cfg.name
     work = Path(work_dir) / cfg.name
     t0 = time.perf_counter()

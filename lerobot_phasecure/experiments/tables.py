@@ -13,7 +13,11 @@ import pandas as pd
 
 from lerobot_phasecure.engine.io import atomic_write_frame, atomic_write_text
 from lerobot_phasecure.engine.phases import PHASE_NAMES
+from lerobot_phasecure.experiments.cells import describe_stack
 from lerobot_phasecure.experiments.config import SELECTION_DEPENDENT, ExperimentConfig
+
+# matplotlib is imported by the two plotting functions only: a module that imports this one
+# for its table helpers (the detection table) does not pay for it.
 
 
 def bootstrap_ci(values: np.ndarray, *, draws: int = 10_000, level: float = 0.95, seed: int = 0) -> tuple[float, float]:
@@ -459,8 +463,6 @@ def write_tables(
         "policy_seconds": float(ran["policy_s"].sum()),
         "env_steps": int(ran["env_steps"].sum()),
     }
-    from lerobot_phasecure.experiments.cells import describe_stack
-
     # The stack the cells ran on (the runner keeps one stack per results folder; None: cells
     # from before stack keys), beside the versions of the process that wrote the tables.
     stacks = {json.dumps(r.get("payload", {}).get("stack"), sort_keys=True) for r in cells.values()}

@@ -24,11 +24,21 @@ dependency). On any other version `install()` raises with the reason and what to
 
 import json
 import logging
+import sys
 from dataclasses import dataclass
+from importlib.metadata import version
 from pathlib import Path
+
+import numpy as np
+from packaging.specifiers import SpecifierSet
+from packaging.version import InvalidVersion, Version
 
 from lerobot_phasecure.engine import settings
 from lerobot_phasecure.engine.phases import PHASE_KEY
+
+# LeRobot imports this module at every start-up (the plugin), so LeRobot's own modules,
+# pyarrow and the curation engine are imported by the functions that use them: a
+# `lerobot-train` without --dataset.filter (or a `lerobot-eval`) does not pay for them.
 
 # The LeRobot releases this package is written against and tested on, as a PEP 440
 # specifier; pyproject.toml's pins name the same range (tests/test_filter.py checks).
@@ -43,16 +53,11 @@ class FilterError(ValueError):
 
 
 def _lerobot_version() -> str:
-    from importlib.metadata import version
-
     return version("lerobot")
 
 
 def unsupported_lerobot_message(found: str) -> str | None:
     """Why LeRobot `found` cannot run this plugin, or None when it can."""
-    from packaging.specifiers import SpecifierSet
-    from packaging.version import InvalidVersion, Version
-
     try:
         if SpecifierSet(SUPPORTED_LEROBOT).contains(Version(found), prereleases=True):
             return None
@@ -76,7 +81,6 @@ def kept_episode_stats(root: str | Path, episodes: list[int]) -> dict:
     """Normalisation statistics over `episodes` only, aggregated from the per-episode
     statistics that LeRobot stores in meta/episodes (the aggregation LeRobot itself uses
     when it writes or edits a dataset)."""
-    import numpy as np
     import pyarrow.parquet as pq
     from lerobot.datasets.compute_stats import aggregate_stats
 
@@ -272,8 +276,6 @@ def _wrap_dataset_factory() -> None:
 
     make_train_eval_datasets._phasecure = True
     factory.make_train_eval_datasets = make_train_eval_datasets
-    import sys
-
     train_module = sys.modules.get("lerobot.scripts.lerobot_train")
     if train_module is not None:
         train_module.make_train_eval_datasets = make_train_eval_datasets

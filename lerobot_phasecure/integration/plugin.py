@@ -5,6 +5,8 @@ from __future__ import annotations
 import logging
 import sys
 
+from lerobot_phasecure.integration import filter as dataset_filter
+
 logger = logging.getLogger(__name__)
 
 
@@ -17,14 +19,14 @@ def register() -> None:
     stops with the reason (LeRobot only logs plugin import errors, and the user would
     otherwise see a bare 'unrecognized arguments' or 'unknown choice').
     """
-    from lerobot_phasecure.integration import filter as dataset_filter
-
     message = dataset_filter.unsupported_lerobot_message(dataset_filter._lerobot_version())
     if message is not None:
         if _asks_for_plugin(sys.argv[1:]):
             raise SystemExit(f"error: {message}")
         logger.warning("lerobot-phasecure not registered: %s", message)
         return
+    # The policy and the environment import LeRobot (and gymnasium): imported here, after
+    # the version check, each skipped with a warning when it cannot be imported.
     try:
         # Registers `--policy.type=phase_mlp` (PreTrainedConfig.register_subclass on import).
         from lerobot_phasecure.policies.phase_mlp import configuration_phase_mlp  # noqa: F401
@@ -42,8 +44,6 @@ def _install_filter() -> None:
     """Add `--dataset.filter*` to lerobot-train. On an unsupported LeRobot, a command line
     that uses the filter stops with the reason (LeRobot only logs plugin import errors, and
     the user would otherwise see a bare 'unrecognized arguments')."""
-    from lerobot_phasecure.integration import filter as dataset_filter
-
     try:
         dataset_filter.install()
     except RuntimeError as err:

@@ -32,6 +32,8 @@ class CheckpointPolicy:
     """
 
     def __init__(self, path: str | Path, device: str = "cpu"):
+        # LeRobot's policy stack (about 3 s) is imported when a checkpoint is loaded, not when
+        # a test or a benchmark imports this module.
         from lerobot.policies import make_pre_post_processors
 
         from lerobot_phasecure.policies.phase_mlp.modeling_phase_mlp import PhaseMLPPolicy

@@ -12,6 +12,8 @@ import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from lerobot_phasecure.testbed.libero_setup import bddl_object_names, bddl_path
+
 # lerobot_phasecure/configs/tasks/, shipped in the package (this file is lerobot_phasecure/testbed/config.py).
 TASKS_DIR = Path(__file__).resolve().parents[1] / "configs" / "tasks"
 
@@ -125,8 +127,6 @@ def validate_task(raw: dict, where: str = "task config") -> TaskConfig:
     Raises:
         TaskConfigError: with a message naming the offending field.
     """
-    from lerobot_phasecure.testbed.libero_setup import bddl_object_names, bddl_path
-
     values = _check_values(raw, where)
     try:
         bddl_file, language = bddl_path(values["suite"], values["task_id"])

@@ -106,6 +106,8 @@ class LiberoPickPlaceEnv:
     """
 
     def __init__(self, task: TaskConfig, *, fast_step: bool = True):
+        # LIBERO (optional; configured by import_libero) is imported when an env is built:
+        # the task configs and the LeRobot env type import this module without simulating.
         import_libero()
         from libero.libero.envs.env_wrapper import ControlEnv
 
@@ -184,6 +186,7 @@ class LiberoPickPlaceEnv:
         for robot in self._env.env.robots:
             robot.gripper.current_action = np.zeros(robot.gripper.dof)
         if self.fast_step:
+            # fast_step imports mujoco and numba (its compiled step): only the fast step needs them.
             from lerobot_phasecure.testbed.fast_step import FastStepper
 
             inner = self._env.env

@@ -21,14 +21,18 @@ from pathlib import Path
 
 import draccus
 import numpy as np
+from tqdm.auto import tqdm
 
 from lerobot_phasecure.engine.diagnostics import write_ground_truth
 from lerobot_phasecure.engine.io import atomic_directory
-from lerobot_phasecure.engine.phases import PHASE_KEY
+from lerobot_phasecure.engine.phases import NUM_PHASES, PHASE_KEY
 from lerobot_phasecure.testbed.config import TaskConfig, load_task, task_to_dict
 from lerobot_phasecure.testbed.defects import DEFECTS, DefectivePolicy, make_defect
-from lerobot_phasecure.testbed.env import ACTION_NAMES, STATE_NAMES
+from lerobot_phasecure.testbed.env import ACTION_NAMES, STATE_NAMES, LiberoPickPlaceEnv
+from lerobot_phasecure.testbed.expert import ScriptedExpert
+from lerobot_phasecure.testbed.rollout import run_episode
 from lerobot_phasecure.testbed.seeds import demo_seed
+from lerobot_phasecure.testbed.tracker import PhaseTracker
 
 DEFAULT_TASKS = ["libero_object_0", "libero_spatial_0", "libero_goal_8"]
 
@@ -96,8 +100,6 @@ _WORKER_ENVS: dict = {}
 
 
 def _env_for(task: TaskConfig):
-    from lerobot_phasecure.testbed.env import LiberoPickPlaceEnv
-
     if task.name not in _WORKER_ENVS:
         _WORKER_ENVS[task.name] = LiberoPickPlaceEnv(task)
     return _WORKER_ENVS[task.name]
@@ -115,9 +117,6 @@ def simulate_demo(
     Raises:
         RuntimeError: when no attempt gives an acceptable episode.
     """
-    from lerobot_phasecure.testbed.expert import ScriptedExpert
-    from lerobot_phasecure.testbed.rollout import run_episode
-
     env = _env_for(task)
     rejected = []
     for attempt in range(max_attempts):
@@ -172,11 +171,6 @@ def check_demo(
     above its start, m), the defect's ground truth, and the recorded `phase` and `action`
     arrays. `defect_params` override the defect's parameters (see `make_defect`).
     """
-    from lerobot_phasecure.engine.phases import NUM_PHASES
-    from lerobot_phasecure.testbed.expert import ScriptedExpert
-    from lerobot_phasecure.testbed.rollout import run_episode
-    from lerobot_phasecure.testbed.tracker import PhaseTracker
-
     task = load_task(task) if isinstance(task, str) else task
     policy = ScriptedExpert(task)
     if defective:
@@ -248,8 +242,6 @@ def _prepare_work(work: Path, signature: dict) -> None:
 
 def simulate_all(task: TaskConfig, cfg: GenerateConfig, work: Path) -> None:
     """Simulate every missing episode of `task` into `work`, in `cfg.num_workers` processes."""
-    from tqdm.auto import tqdm
-
     flags = episode_plan(cfg.num_episodes, cfg.num_defective, cfg.seed)
     jobs = [
         (task, i, flags[i], cfg.defect, cfg.seed, cfg.max_attempts, cfg.action_noise, str(work))
@@ -277,9 +269,10 @@ def assemble_dataset(task: TaskConfig, cfg: GenerateConfig, work: Path, root: Pa
     rename (`io.atomic_directory`), so `root` never holds a half-written dataset.
     """
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
+    # Imported here, after HF_HUB_OFFLINE is set (read at import), and only by the step that
+    # writes the dataset: LeRobot's dataset class imports torch, which simulation never needs.
     import datasets
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
-    from tqdm.auto import tqdm
 
     datasets.disable_progress_bars()  # one bar per episode written is noise; ours suffices
 

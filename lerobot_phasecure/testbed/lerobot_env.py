@@ -32,6 +32,7 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+import torch
 from gymnasium import spaces
 from lerobot.configs import FeatureType, PolicyFeature
 from lerobot.envs.configs import EnvConfig
@@ -39,6 +40,9 @@ from lerobot.processor import ObservationProcessorStep, PolicyProcessorPipeline,
 from lerobot.utils.constants import ACTION, OBS_STATE
 
 from lerobot_phasecure.engine.phases import PHASE_KEY
+from lerobot_phasecure.testbed.config import load_task
+from lerobot_phasecure.testbed.env import ACTION_NAMES, STATE_NAMES, LiberoPickPlaceEnv, policy_observation
+from lerobot_phasecure.testbed.tracker import PhaseTracker
 
 # `<package>/<name>`: LeRobot's gym integration imports the package before the slash when the
 # id is not registered yet (an env worker process); importing the plugin shim imports this
@@ -59,10 +63,6 @@ class TestbedGymEnv(gym.Env):
     render_size = 96
 
     def __init__(self, task: str, episode_length: int | None = None):
-        from lerobot_phasecure.testbed.config import load_task
-        from lerobot_phasecure.testbed.env import ACTION_NAMES, STATE_NAMES, LiberoPickPlaceEnv
-        from lerobot_phasecure.testbed.tracker import PhaseTracker
-
         self.task_config = load_task(task)
         self._env = LiberoPickPlaceEnv(self.task_config)
         self._tracker = PhaseTracker(self.task_config)
@@ -81,8 +81,6 @@ class TestbedGymEnv(gym.Env):
         self._raw = None
 
     def _observe(self, raw) -> dict[str, Any]:
-        from lerobot_phasecure.testbed.env import policy_observation
-
         self._raw = raw
         # The tracker reads the state (its phase_progress entry is ignored), then the frame
         # is rebuilt with the tracked phase and progress, as in testbed.rollout.run_episode.
@@ -139,8 +137,6 @@ class PhaseObservationProcessorStep(ObservationProcessorStep):
     simulation layer hands every non-image observation over as float32)."""
 
     def observation(self, observation: dict) -> dict:
-        import torch
-
         observation = dict(observation)
         if PHASE_KEY in observation:
             phase = torch.as_tensor(observation[PHASE_KEY])
@@ -188,8 +184,6 @@ class PhasecureLiberoEnvConfig(EnvConfig):
 
     def sim_settings(self) -> dict:
         """LeRobot's `gym` integration building `TestbedGymEnv` (delta end-effector actions)."""
-        from lerobot_phasecure.testbed.env import ACTION_NAMES, STATE_NAMES
-
         if self.task is None:
             raise ValueError("--env.task must name a testbed task, e.g. libero_object_0.")
         if "," in self.task:

@@ -14,6 +14,9 @@ import shutil
 import tempfile
 from types import ModuleType
 
+# LIBERO (the optional `libero` extra) is imported inside the functions below, each time
+# after `import_libero` has set LIBERO_CONFIG_PATH, which LIBERO reads at import.
+
 _CONFIG_DIR: str | None = None
 
 

@@ -14,6 +14,8 @@ truncated trajectory, of every episode); higher is a better episode.
 
 from __future__ import annotations
 
+from importlib.metadata import entry_points
+
 from lerobot_phasecure.engine.metrics.action_entropy import ActionEntropy
 from lerobot_phasecure.engine.metrics.base import (
     DatasetContext,
@@ -73,8 +75,6 @@ def _load_entry_points() -> None:
     if _entry_points_loaded:
         return
     _entry_points_loaded = True
-    from importlib.metadata import entry_points
-
     for entry in entry_points(group=ENTRY_POINT_GROUP):
         register_metric(entry.load())
 

@@ -22,11 +22,16 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import draccus
 import numpy as np
 import torch
+from lerobot.configs import FeatureType
+from lerobot.utils.constants import ACTION
+from lerobot.utils.feature_utils import dataset_to_policy_features
 
 from lerobot_phasecure.engine.episodes import column_to_numpy, read_frames
 from lerobot_phasecure.engine.phases import PHASE_NAMES
+from lerobot_phasecure.policies.phase_mlp.configuration_phase_mlp import PhaseMLPConfig
 
 logger = logging.getLogger(__name__)
 
@@ -111,11 +116,6 @@ def compute_stats(frames: dict[str, np.ndarray]) -> dict[str, dict[str, np.ndarr
 
 
 def _policy_config(info: dict, device: str, policy_overrides: dict | None):
-    from lerobot.configs import FeatureType
-    from lerobot.utils.feature_utils import dataset_to_policy_features
-
-    from lerobot_phasecure.policies.phase_mlp.configuration_phase_mlp import PhaseMLPConfig
-
     features = dataset_to_policy_features(info["features"])
     outputs = {k: ft for k, ft in features.items() if ft.type is FeatureType.ACTION}
     inputs = {k: ft for k, ft in features.items() if k not in outputs}
@@ -173,8 +173,8 @@ def train_policy(
         TrainingDataError: the dataset lacks a needed feature, an episode is not in it, or a
             phase label lies outside the phases.
     """
-    from lerobot.utils.constants import ACTION
-
+    # The model and its processors import LeRobot's policy stack (about 3 s more than this
+    # module's imports), which `phasecure train --help` must not pay for.
     from lerobot_phasecure.policies.phase_mlp.modeling_phase_mlp import PhaseMLPPolicy
     from lerobot_phasecure.policies.phase_mlp.processor_phase_mlp import make_phase_mlp_pre_post_processors
 
@@ -316,8 +316,6 @@ class TrainConfig:
 
 def main(cfg: TrainConfig | None = None) -> int:
     """`phasecure train`: parse the options, train, print the checkpoint path."""
-    import draccus
-
     if cfg is None:
         cfg = draccus.parse(TrainConfig)
     if cfg.dataset_root is None:
