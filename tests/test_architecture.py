@@ -146,17 +146,7 @@ HEAVY = {
 # An own module may be imported lazily where it (with what it imports at its top) brings
 # in a heavy module that the importing module does not. Every other function-level import
 # is listed here, (module, imported module) -> why it stays in its function.
-FROZEN = "belongs at the module top; the file is left unedited while experiments run from it"
-LAZY_IMPORTS = {
-    ("lerobot_phasecure.experiments.cells", "importlib.metadata"): FROZEN,
-    ("lerobot_phasecure.experiments.cells", "lerobot_phasecure.testbed.config"): FROZEN,
-    ("lerobot_phasecure.experiments.cells", "numpy"): FROZEN,
-    ("lerobot_phasecure.experiments.keep_auto_closed_loop", "lerobot_phasecure.engine.episodes"): FROZEN,
-    ("lerobot_phasecure.experiments.keep_auto_closed_loop", "multiprocessing"): FROZEN,
-    ("lerobot_phasecure.testbed.evaluate", "json"): FROZEN,
-    ("lerobot_phasecure.testbed.evaluate", "dataclasses"): FROZEN,
-    ("lerobot_phasecure.testbed.evaluate", "tqdm.auto"): FROZEN,
-}
+LAZY_IMPORTS: dict[tuple[str, str], str] = {}
 
 
 @functools.cache

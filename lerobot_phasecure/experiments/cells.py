@@ -15,9 +15,13 @@ import platform
 import sys
 import time
 from dataclasses import asdict, dataclass
+from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 
+import numpy as np
+
 from lerobot_phasecure.experiments.config import ExperimentConfig
+from lerobot_phasecure.testbed.config import load_task, task_to_dict
 
 # Bump DATASET_VERSION when a change to the testbed changes the demonstrations it
 # records, and RESULT_VERSION when a change to curation, training or evaluation changes a
@@ -44,8 +48,6 @@ class StackMismatchError(RuntimeError):
 @functools.lru_cache(maxsize=1)
 def current_stack() -> dict:
     """The software stack of this process: {"python": "3.12", "machine": "x86_64", package: version}."""
-    from importlib.metadata import PackageNotFoundError, version
-
     out = {"python": ".".join(map(str, sys.version_info[:2])), "machine": platform.machine()}
     for pkg in STACK_PACKAGES:
         try:
@@ -145,8 +147,6 @@ def curation_spec(cell: Cell, cfg: ExperimentConfig, selection: dict | None) -> 
 def cell_payload(cell: Cell, cfg: ExperimentConfig, selection: dict | None, stack: dict | None = None) -> dict:
     """Everything a worker needs to run `cell`, and nothing else (it is also what the key
     hashes). `stack`: the software stack it runs on (default: this process's)."""
-    from lerobot_phasecure.testbed.config import load_task, task_to_dict
-
     return {
         "version": [DATASET_VERSION, RESULT_VERSION],
         "stack": dict(current_stack() if stack is None else stack),
@@ -196,6 +196,7 @@ def curate_cell(root, spec: dict, keep: int | str, truth) -> tuple[list[int], fl
     loaded EpisodeBatch (whose scores curate keeps). `spec` is `curation_spec`'s
     output; a sweep-free spec is resolved in place to the metrics it chose. `keep`: a
     count, or "auto" for the keep rule chosen from the scores (`keep_fraction="auto"`)."""
+    # The engine (pandas, scikit-learn) loads only where a cell is curated, not with its key.
     from lerobot_phasecure.engine.curation import curate
     from lerobot_phasecure.engine.diagnostics import detection_auroc
 
@@ -220,8 +221,6 @@ def curated_set(payload: dict, dataset=None) -> dict:
     """A cell's curated set and what the result records of it: kept episodes, how many
     are defective, the ranking's AUROC and the resolved curation spec. `dataset`: the
     dataset already loaded as an EpisodeBatch (its scores are reused), else read."""
-    import numpy as np
-
     from lerobot_phasecure.engine.diagnostics import load_ground_truth
 
     root = Path(payload["dataset"]["root"])
@@ -254,6 +253,7 @@ def run_cell(payload: dict, work_dir: str, *, stop_when_decided: bool = True) ->
     Failures stop once decided unless `stop_when_decided` is False (the outcome is the
     same; only the step counts and the time differ). Runs in a worker process.
     """
+    # torch, LeRobot and LIBERO load in the worker that runs the cell, not in the driver.
     from lerobot_phasecure.policies.phase_mlp.training import train_policy
     from lerobot_phasecure.testbed.evaluate import checkpoint_factory, evaluate
 

@@ -25,6 +25,7 @@ import argparse
 import dataclasses
 import hashlib
 import json
+import multiprocessing as mp
 import os
 import platform
 import sys
@@ -33,6 +34,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from lerobot_phasecure.engine.episodes import load_episodes
 from lerobot_phasecure.engine.io import atomic_write_frame, atomic_write_text
 from lerobot_phasecure.experiments.cells import Cell, cell_payload, curated_set, dataset_dir, run_cell
 from lerobot_phasecure.experiments.config import ExperimentConfig, load_experiment
@@ -66,7 +68,7 @@ def level_config(cfg: ExperimentConfig, percent: int) -> ExperimentConfig:
 
 
 def _run(job: tuple[dict, str, str]) -> dict:
-    import torch
+    import torch  # in the worker only: the driver plans and tabulates without torch
 
     payload, work_dir, out_path = job
     torch.set_num_threads(1)
@@ -77,8 +79,6 @@ def _run(job: tuple[dict, str, str]) -> dict:
 
 def plan(cfg: ExperimentConfig, results: Path, out: Path, rankings, keeps, use_committed: bool) -> tuple[list, list]:
     """Rows (one per task, ranking, keep and seed) and the cells still to run."""
-    from lerobot_phasecure.engine.episodes import load_episodes
-
     index = committed_index(results / cfg.name / "cells") if use_committed else {}
     rows, jobs = [], []
     for task in cfg.tasks:
@@ -180,6 +180,7 @@ def main(argv: list[str] | None = None) -> int:
         oracle.update({(cfg.name, t, s): v for (t, s), v in oracle_rates(cfg, results).items()})
     levels = [int(x) for x in args.levels.split(",") if x]
     if levels:
+        # The runner brings in the testbed (LIBERO) only for the extra datasets.
         from lerobot_phasecure.experiments.runner import ensure_datasets
 
         base = load_experiment("paper")
@@ -193,8 +194,6 @@ def main(argv: list[str] | None = None) -> int:
     if args.plan_only:
         return 0
     if jobs:
-        import multiprocessing as mp
-
         with mp.get_context("spawn").Pool(args.workers, maxtasksperchild=1) as pool:
             for result in pool.imap_unordered(_run, jobs):
                 print(f"{result['task']} {result['condition']} s{result['seed']}: {result['successes']}/30", flush=True)

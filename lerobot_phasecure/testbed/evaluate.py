@@ -14,13 +14,15 @@ zero-argument callable (a class, or `functools.partial(CheckpointPolicy, path)`)
 # No `from __future__ import annotations`: draccus reads the real type of `main`'s argument.
 
 import functools
+import json
 import math
 import multiprocessing as mp
 import os
 import time
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 
 import draccus
+from tqdm.auto import tqdm
 
 from lerobot_phasecure.testbed.config import TaskConfig, load_task
 from lerobot_phasecure.testbed.seeds import eval_seed
@@ -30,7 +32,7 @@ def wilson_interval(successes: int, n: int, confidence: float = 0.95) -> tuple[f
     """Wilson score interval of a binomial proportion; (0, 1) when n == 0."""
     if n == 0:
         return 0.0, 1.0
-    from scipy.stats import norm
+    from scipy.stats import norm  # scipy only when an interval is computed
 
     z = float(norm.ppf(0.5 + confidence / 2))
     p = successes / n
@@ -89,6 +91,7 @@ _WORKER: dict = {}
 
 
 def _init_worker(task: TaskConfig, policy_factory) -> None:
+    # LIBERO (env, rollout, expert) and torch (the checkpoint) load in the workers only.
     from lerobot_phasecure.testbed.env import LiberoPickPlaceEnv
 
     _WORKER["env"] = LiberoPickPlaceEnv(task)
@@ -135,8 +138,6 @@ def evaluate(
         stop_when_decided: end a rollout once it can no longer succeed (a failure decided
             early, `rollout.FailureWatch`); False runs every failure to the horizon.
     """
-    from tqdm.auto import tqdm
-
     task = load_task(task) if isinstance(task, str) else task
     if num_rollouts < 1:
         raise ValueError("num_rollouts must be at least 1.")
@@ -237,8 +238,6 @@ class EvalConfig:
 
 def run(cfg: EvalConfig) -> EvalResult:
     """Evaluate the policy `cfg` names; print and return the result. Checks run first."""
-    import json
-
     task = load_task(cfg.task)
     if cfg.policy == "expert":
         factory = expert_factory(task)
@@ -256,8 +255,6 @@ def run(cfg: EvalConfig) -> EvalResult:
     )  # fmt: skip
     print(result.summary())
     if cfg.output_json:
-        from dataclasses import asdict
-
         with open(cfg.output_json, "w") as fh:
             json.dump({**asdict(result), "rate": result.rate, "checkpoint": cfg.checkpoint}, fh, indent=1)
     return result

@@ -103,6 +103,8 @@ class FastStepper:
     """
 
     def __init__(self, env, object_names: list[str]):
+        # robosuite is heavy and is imported only by the environment that builds this stepper
+        # (after LIBERO's set-up, `libero_setup.import_libero`), so it is not imported above.
         from robosuite.controllers.osc import OperationalSpaceController
         from robosuite.models.grippers.panda_gripper import PandaGripper
         from robosuite.utils.control_utils import opspace_matrices, orientation_error
