@@ -77,7 +77,9 @@ def _run(job: tuple[dict, str, str]) -> dict:
     return result
 
 
-def plan(cfg: ExperimentConfig, results: Path, out: Path, rankings, keeps, use_committed: bool) -> tuple[list, list]:
+def plan(
+    cfg: ExperimentConfig, results: Path, out: Path, work: Path, rankings, keeps, use_committed: bool
+) -> tuple[list, list]:
     """Rows (one per task, ranking, keep and seed) and the cells still to run."""
     index = committed_index(results / cfg.name / "cells") if use_committed else {}
     rows, jobs = [], []
@@ -107,7 +109,7 @@ def plan(cfg: ExperimentConfig, results: Path, out: Path, rankings, keeps, use_c
                         done = json.loads(target.read_text())
                         row["successes"], row["rollouts"] = done["successes"], done["rollouts"]
                     else:
-                        jobs.append((payload, str(out / "work"), str(target)))
+                        jobs.append((payload, str(work), str(target)))
                     rows.append(row)
     return rows, jobs
 
@@ -165,16 +167,17 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--configs", default="paper,distributed")
     parser.add_argument("--results", default="results", help="the committed experiments")
     parser.add_argument("--output", default="results/keep_auto/closed_loop")
+    parser.add_argument("--work_dir", default="outputs/keep_auto_closed_loop", help="checkpoints")
     parser.add_argument("--levels", default="", help="contamination levels in percent, e.g. 0,20,50")
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--plan_only", action="store_true", help="print what would run, run nothing")
     args = parser.parse_args(argv)
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
-    results, out = Path(args.results), Path(args.output)
+    results, out, work = Path(args.results), Path(args.output), Path(args.work_dir)
     configs = [load_experiment(n) for n in args.configs.split(",") if n]
     rows, jobs, oracle = [], [], {}
     for cfg in configs:
-        r, j = plan(cfg, results, out, RANKINGS, [cfg.keep, "auto"], use_committed=True)
+        r, j = plan(cfg, results, out, work, RANKINGS, [cfg.keep, "auto"], use_committed=True)
         rows += r
         jobs += j
         oracle.update({(cfg.name, t, s): v for (t, s), v in oracle_rates(cfg, results).items()})
@@ -187,7 +190,7 @@ def main(argv: list[str] | None = None) -> int:
         for percent in levels:
             cfg = level_config(base, percent)
             ensure_datasets(cfg, args.workers)
-            r, j = plan(cfg, results, out, ("uniform",), [cfg.keep, "auto"], use_committed=False)
+            r, j = plan(cfg, results, out, work, ("uniform",), [cfg.keep, "auto"], use_committed=False)
             rows += r
             jobs += j
     print(f"{len(rows)} cells, {len(jobs)} to train and roll out", flush=True)
