@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import hashlib
 import json
 import multiprocessing as mp
 import os
@@ -36,7 +35,7 @@ import pandas as pd
 
 from lerobot_phasecure.engine.episodes import load_episodes
 from lerobot_phasecure.engine.io import atomic_write_frame, atomic_write_text
-from lerobot_phasecure.experiments.cells import Cell, cell_payload, curated_set, dataset_dir, run_cell
+from lerobot_phasecure.experiments.cells import Cell, cell_key, cell_payload, curated_set, dataset_dir, run_cell
 from lerobot_phasecure.experiments.config import ExperimentConfig, load_experiment
 from lerobot_phasecure.experiments.tables import bootstrap_ci
 
@@ -48,8 +47,7 @@ def work_key(payload: dict, kept: list[int]) -> str:
     settings), whatever chose the episodes and on whichever stack: `benchmarks/bench_cells.py`
     checks that committed cells re-run identically on the current stack."""
     fields = {k: payload[k] for k in ("version", "task_config", "dataset", "training", "evaluation")}
-    fields["kept"] = sorted(int(e) for e in kept)
-    return hashlib.sha256(json.dumps(fields, sort_keys=True).encode()).hexdigest()[:16]
+    return cell_key({**fields, "kept": sorted(int(e) for e in kept)})
 
 
 def committed_index(cells_dir: Path) -> dict[str, dict]:
