@@ -8,10 +8,20 @@ from lerobot_phasecure.experiments.cells import Cell, cell_key, cell_payload
 from lerobot_phasecure.experiments.config import EXPERIMENTS_DIR, ExperimentConfigError, load_experiment
 
 
-@pytest.mark.parametrize("name", ["paper", "demo", "smoke", "distributed"])
+@pytest.mark.parametrize("name", sorted(p.stem for p in EXPERIMENTS_DIR.glob("*.json")))
 def test_shipped_configs_load(name):
     cfg = load_experiment(name)
     assert cfg.keep <= cfg.num_episodes and cfg.seeds
+
+
+@pytest.mark.parametrize("draw", [0, 1, 2, 3])
+def test_replication_draws_are_the_paper_on_their_own_dataset_seed(draw):
+    paper, cfg = load_experiment("paper"), load_experiment(f"replication_draw{draw}")
+    same = {k: v for k, v in paper.to_dict().items() if k not in ("name", "notes", "conditions", "dataset_seed")}
+    assert {k: cfg.to_dict()[k] for k in same} == same
+    assert cfg.dataset_seed == draw and cfg.name == f"replication_draw{draw}"
+    need = {"oracle", "contaminated", "uniform", "global_candidates", "phase_gated", "phase_gated_threshold"}
+    assert need | {"sweep_free", "labels"} <= set(cfg.conditions)
 
 
 def test_paper_config_is_the_papers_protocol():
@@ -32,6 +42,8 @@ def test_paper_config_is_the_papers_protocol():
         ({"num_clean": 0}, "num_clean=0"),
         ({"colour": "blue"}, "unknown field"),
         ({"threshold": 60}, "threshold=60 is a success rate"),
+        ({"labels": {"good": 4, "bad": 4}}, "labels=.* must be"),
+        ({"labels": {"good": 17, "bad": 4, "seed": 0}, "conditions": ["labels"]}, "labels asks for 17 clean"),
     ],
 )
 def test_bad_configs_are_refused(tmp_path, edit, message):

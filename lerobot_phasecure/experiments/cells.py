@@ -134,6 +134,8 @@ def curation_spec(cell: Cell, cfg: ExperimentConfig, selection: dict | None) -> 
         return {"strategy": "phase_gated", "sweep_free": list(cfg.candidates)}
     if cell.condition == "sweep_free_global":
         return {"strategy": "global", "sweep_free": list(cfg.candidates)}
+    if cell.condition == "labels":
+        return {"strategy": "phase_gated", "labels": dict(cfg.labels), "candidates": list(cfg.candidates)}
     if selection is None:
         raise ValueError(f"{cell.label} needs the sweep's selection of task {cell.task}.")
     spec = {"strategy": "phase_gated", "phase_metrics": selection["phase_metrics"]}
@@ -190,11 +192,22 @@ def check_stack(payload: dict) -> None:
         )
 
 
+def draw_labels(clean: np.ndarray, defective: np.ndarray, good: int, bad: int, seed: int) -> dict[str, list[int]]:
+    """`good` of the `clean` and `bad` of the `defective` episode indices, drawn with
+    `seed`: the labels a person would give a few episodes they watched."""
+    rng = np.random.default_rng(seed)
+    return {
+        "good": sorted(int(e) for e in rng.choice(clean, good, replace=False)),
+        "bad": sorted(int(e) for e in rng.choice(defective, bad, replace=False)),
+    }
+
+
 def curate_cell(root, spec: dict, keep: int | str, truth) -> tuple[list[int], float | None]:
     """The episodes a cell trains on, and the detection AUROC of its ranking (None for the
     oracle and contaminated sets, which are not rankings). `root`: a dataset root or a
     loaded EpisodeBatch (whose scores curate keeps). `spec` is `curation_spec`'s
-    output; a sweep-free spec is resolved in place to the metrics it chose. `keep`: a
+    output; a sweep-free or labels spec is resolved in place to the metrics it chose (and
+    the labels the ground truth gave). `keep`: a
     count, or "auto" for the keep rule chosen from the scores (`keep_fraction="auto"`)."""
     # The engine (pandas, scikit-learn) loads only where a cell is curated, not with its key.
     from lerobot_phasecure.engine.curation import curate
@@ -212,7 +225,19 @@ def curate_cell(root, spec: dict, keep: int | str, truth) -> tuple[list[int], fl
             spec["metric"] = choice["global_metric"]
         else:
             spec["phase_metrics"] = choice["phase_metrics"]
-    result = curate(root, **({"keep_fraction": "auto"} if keep == "auto" else {"keep": keep}), **spec)
+    how_many = {"keep_fraction": "auto"} if keep == "auto" else {"keep": keep}
+    if "labels" in spec:  # label a few episodes from the ground truth, choose metrics from them, curate
+        from lerobot_phasecure.engine.metric_choice import select_from_labels
+
+        ask = spec.pop("labels")
+        index = truth.index.to_numpy()
+        bad = truth["defective"].astype(bool).to_numpy()
+        labels = draw_labels(np.sort(index[~bad]), np.sort(index[bad]), ask["good"], ask["bad"], ask["seed"])
+        chosen = select_from_labels(root, labels, spec.pop("candidates"))
+        spec.update(labelled=labels, phase_metrics=chosen.phase_metrics, directions=dict(chosen.directions))
+        result = curate(root, spec["strategy"], selection=chosen, **how_many)
+    else:
+        result = curate(root, **how_many, **spec)
     defective = truth.loc[result.scores["episode_index"], "defective"].to_numpy(dtype=bool)
     return result.kept_episodes, detection_auroc(result.scores["aggregate"].to_numpy(), defective)
 

@@ -24,6 +24,7 @@ CONDITIONS = (
     "weighted",  # the sweep's metric per phase, ranks weighted by each phase's separation
     "sweep_free",  # phase_gated with the label-free choice of metric per phase (no sweep)
     "sweep_free_global",  # global with the label-free choice of whole-trajectory metric
+    "labels",  # phase_gated with the metrics `phasecure select` chooses from a few labelled episodes
 )
 # Conditions that use the sweep's per-phase selection: they run once the sweep has finished.
 SELECTION_DEPENDENT = ("phase_gated", "phase_gated_threshold", "worst_phase", "weighted")
@@ -63,6 +64,9 @@ class ExperimentConfig:
     global_metric: MetricChoice = field(default_factory=lambda: MetricChoice("smoothness"))
     uniform_metric: MetricChoice = field(default_factory=lambda: MetricChoice("gripper_timing"))
     conditions: list[str] = field(default_factory=lambda: list(CONDITIONS[:6]))
+    # The labelled episodes of the `labels` condition: `good` clean and `bad` defective
+    # episodes drawn with `seed` (the ground truth plays the person who labelled them).
+    labels: dict = field(default_factory=lambda: {"good": 4, "bad": 4, "seed": 0})
     data_dir: str = "outputs/datasets"
     notes: str = ""
 
@@ -120,6 +124,15 @@ def validate(raw: dict, where: str) -> ExperimentConfig:
     if not 0.0 <= cfg.threshold <= 1.0:
         _fail(where, f"threshold={cfg.threshold} is a success rate and must be in [0, 1].")
 
+    if set(cfg.labels) != {"good", "bad", "seed"} or not all(isinstance(v, int) for v in cfg.labels.values()):
+        _fail(where, f'labels={cfg.labels} must be {{"good": <int>, "bad": <int>, "seed": <int>}}.')
+    enough = 1 <= cfg.labels["good"] <= cfg.num_clean and 1 <= cfg.labels["bad"] <= cfg.num_defective
+    if "labels" in cfg.conditions and not enough:
+        _fail(
+            where,
+            f"labels asks for {cfg.labels['good']} clean and {cfg.labels['bad']} defective episodes; the set has "
+            f"{cfg.num_clean} clean and {cfg.num_defective} defective.",
+        )
     if cfg.defect not in DEFECTS:
         _fail(where, f"unknown defect {cfg.defect!r}; defects are {', '.join(DEFECTS)}.")
     return cfg

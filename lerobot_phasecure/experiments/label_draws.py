@@ -28,6 +28,7 @@ from lerobot_phasecure.engine.episodes import load_episodes
 from lerobot_phasecure.engine.io import atomic_write_frame, atomic_write_text
 from lerobot_phasecure.engine.metric_choice import choose_metrics, select_from_labels
 from lerobot_phasecure.engine.strategies import Selection
+from lerobot_phasecure.experiments.cells import draw_labels
 
 
 def run_task(root: Path, sweep: Selection | None, draws: int, good: int, bad: int, seed: int) -> list[dict]:
@@ -39,11 +40,7 @@ def run_task(root: Path, sweep: Selection | None, draws: int, good: int, bad: in
     free = choose_metrics(batch)
     rows = []
     for draw in range(draws):
-        rng = np.random.default_rng(seed + draw)
-        labels = {
-            "good": sorted(rng.choice(clean_idx, good, replace=False).tolist()),
-            "bad": sorted(rng.choice(bad_idx, bad, replace=False).tolist()),
-        }
+        labels = draw_labels(clean_idx, bad_idx, good, bad, seed + draw)
         unlabelled = ~np.isin(batch.episode_index, labels["good"] + labels["bad"])
         chosen = select_from_labels(batch, labels)
         rankings = {

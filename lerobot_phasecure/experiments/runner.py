@@ -271,10 +271,9 @@ def ensure_datasets(cfg: ExperimentConfig, workers: int) -> None:
     )
 
 
-def collect_results(cfg: ExperimentConfig, results_dir: str | Path = "results", add_wall_seconds: float = 0.0) -> dict:
-    """Write the tables from the cells finished so far (of the current configuration),
-    without running anything: the state of a run that is still going or was stopped.
-    `add_wall_seconds` is added to the wall time recorded by earlier parts of the run."""
+def finished_cells(cfg: ExperimentConfig, results_dir: str | Path = "results") -> tuple[dict, dict, dict]:
+    """The cells of `cfg` finished so far under `results_dir/<name>/` (on whichever stack
+    they ran), the sweep's selections, and {stack id: cells} of the stacks they ran on."""
     results = Path(results_dir) / cfg.name
     done, selections, stacks = {}, {}, {}
     for task in cfg.tasks:
@@ -303,6 +302,15 @@ def collect_results(cfg: ExperimentConfig, results_dir: str | Path = "results", 
             if result.get("key") == _key_on_stack(cell, cfg, selections.get(task), stack):
                 done[cell] = result
                 stacks.setdefault(_stack_id(stack), []).append(cell)
+    return done, selections, stacks
+
+
+def collect_results(cfg: ExperimentConfig, results_dir: str | Path = "results", add_wall_seconds: float = 0.0) -> dict:
+    """Write the tables from the cells finished so far (of the current configuration),
+    without running anything: the state of a run that is still going or was stopped.
+    `add_wall_seconds` is added to the wall time recorded by earlier parts of the run."""
+    results = Path(results_dir) / cfg.name
+    done, selections, stacks = finished_cells(cfg, results_dir)
     if not done:
         raise FileNotFoundError(f"No finished cells of {cfg.name} under {results}.")
     if len(stacks) > 1:

@@ -1,0 +1,130 @@
+"""The replication's parts: the `labels` condition (metrics chosen from a few labelled
+episodes, the ground truth playing the labeller) and the hierarchical bootstrap that pools
+dataset draws."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from lerobot_phasecure.engine.curation import curate
+from lerobot_phasecure.engine.diagnostics import load_ground_truth
+from lerobot_phasecure.engine.metric_choice import select_from_labels
+from lerobot_phasecure.experiments.cells import Cell, curate_cell, curation_spec, draw_labels
+from lerobot_phasecure.experiments.config import load_experiment
+from lerobot_phasecure.experiments.replication import (
+    draws_needed,
+    hierarchical_bootstrap,
+    paired_diffs,
+    paired_table,
+    projected_half_width,
+    variance_components,
+)
+
+
+def test_labels_condition_labels_from_the_ground_truth_and_curates_with_what_select_chose(contaminated_dataset):
+    cfg = load_experiment("replication_draw1")
+    spec = curation_spec(Cell("pick_place", "labels", 42), cfg, None)
+    assert spec["labels"] == {"good": 4, "bad": 4, "seed": 0}  # no sweep selection needed
+    truth = load_ground_truth(contaminated_dataset)
+    kept, auroc = curate_cell(contaminated_dataset, spec, 12, truth)
+
+    labels = spec["labelled"]
+    assert len(labels["good"]) == 4 and len(labels["bad"]) == 4
+    assert not truth.loc[labels["good"], "defective"].any() and truth.loc[labels["bad"], "defective"].all()
+    # The same cell on any training seed labels the same episodes: the label seed is the config's.
+    again = curation_spec(Cell("pick_place", "labels", 7), cfg, None)
+    curate_cell(contaminated_dataset, again, 12, truth)
+    assert again["labelled"] == labels and "candidates" not in again
+
+    chosen = select_from_labels(contaminated_dataset, labels, cfg.candidates)
+    assert spec["phase_metrics"] == chosen.phase_metrics and spec["directions"] == dict(chosen.directions)
+    assert kept == curate(contaminated_dataset, "phase_gated", selection=chosen, keep=12).kept_episodes
+    assert 0.0 <= auroc <= 1.0
+
+    # Another label seed draws other episodes.
+    other = {**spec, "labels": {"good": 4, "bad": 4, "seed": 1}, "candidates": cfg.candidates}
+    other.pop("labelled")
+    curate_cell(contaminated_dataset, other, 12, truth)
+    assert other["labelled"] != labels
+
+
+def test_draw_labels_takes_each_class_from_its_own_episodes():
+    clean, defective = np.arange(0, 16), np.arange(16, 80)
+    labels = draw_labels(clean, defective, 4, 4, seed=3)
+    assert set(labels["good"]) <= set(clean) and set(labels["bad"]) <= set(defective)
+    assert len(set(labels["good"])) == 4 and labels == draw_labels(clean, defective, 4, 4, seed=3)
+
+
+def _runs(values: dict[tuple[str, str], dict[str, list[float]]]) -> pd.DataFrame:
+    """Runs from {(task, draw): {condition: success per seed}}."""
+    rows = []
+    for (task, draw), conds in values.items():
+        for condition, successes in conds.items():
+            rows += [{"task": task, "draw": draw, "condition": condition, "seed": s, "success": v}
+                     for s, v in enumerate(successes)]  # fmt: skip
+    return pd.DataFrame(rows)
+
+
+def test_pairs_are_matched_by_task_draw_and_seed():
+    runs = _runs(
+        {
+            ("t", "d0"): {"a": [50, 60, 70], "b": [40, 40]},  # b lacks seed 2
+            ("t", "d1"): {"a": [10, 20], "b": [30, 20]},
+        }
+    )
+    diffs = paired_diffs(runs, "a", "b")
+    assert diffs["t"]["d0"].tolist() == [10, 20] and diffs["t"]["d1"].tolist() == [-20, 0]
+
+
+def test_hierarchical_interval_sees_the_spread_between_draws_that_seeds_alone_hide():
+    # Seeds agree within each draw; the draws disagree (+20 and -20). A seeds-only
+    # bootstrap of the pooled seeds would still be wide here; the point is that the
+    # interval covers both draws' values and is centred on their mean.
+    one_task = {"t": {"d0": np.array([20.0, 21, 19, 20, 20]), "d1": np.array([-20.0, -21, -19, -20, -20])}}
+    est, lo, hi = hierarchical_bootstrap(one_task, n=4000)["t"]
+    assert est == pytest.approx(0.0)
+    assert lo < -15 and hi > 15  # resampling draws: a replicate is often one draw twice
+    s2_draw, s2_seed, seeds = variance_components(one_task["t"])
+    assert s2_draw > 350 and s2_seed < 1 and seeds == 5
+
+    # The same seed values all in one draw: no between-draw variance can be estimated.
+    single = {"t": {"d0": np.array([20.0, 21, 19, 20, 20])}}
+    est, lo, hi = hierarchical_bootstrap(single, n=4000)["t"]
+    assert est == pytest.approx(20.0) and 19 <= lo < hi <= 21
+    assert math.isnan(variance_components(single["t"])[0])
+
+
+def test_pooled_is_the_mean_of_the_tasks_each_resampled_on_its_own():
+    diffs = {
+        "a": {"d0": np.array([10.0, 10, 10]), "d1": np.array([10.0, 10, 10])},
+        "b": {"d0": np.array([-30.0, -30, -30]), "d1": np.array([-30.0, -30, -30])},
+    }
+    out = hierarchical_bootstrap(diffs, n=2000)
+    assert out["pooled"] == pytest.approx((-10.0, -10.0, -10.0))  # no spread anywhere: a point
+    assert out["a"][0] == 10 and out["b"][0] == -30
+
+
+def test_projected_half_width_and_draws_needed_follow_the_components():
+    comps = [(100.0, 225.0, 5.0)] * 3  # s_draw 10, s_seed 15, 5 seeds, three tasks
+    per_draw = (100 + 225 / 5) * 3  # sum over tasks of draw + seed share
+    assert projected_half_width(comps, 4) == pytest.approx(1.959964 * math.sqrt(per_draw / 4) / 3)
+    need = draws_needed(comps, target=8.0)
+    assert projected_half_width(comps, need) <= 8.0 < projected_half_width(comps, need - 1)
+
+
+def test_paired_table_has_per_task_and_pooled_rows():
+    values = {}
+    for task, shift in (("t1", 10), ("t2", -10)):
+        for d, noise in (("d0", 0), ("d1", 4)):
+            values[(task, d)] = {"phase_gated": [50 + shift + noise] * 5, "uniform": [50.0, 52, 48, 50, 50]}
+    table = paired_table(_runs(values), pairs=(("phase_gated", "uniform"),), n=2000).set_index("task")
+    assert list(table.index) == ["t1", "t2", "pooled"]
+    assert table.loc["t1", "mean_a_minus_b"] == pytest.approx(12.0)
+    assert table.loc["pooled", "mean_a_minus_b"] == pytest.approx(2.0)
+    assert table.loc["pooled", "draws"] == 2 and table.loc["pooled", "seeds"] == 20
+    assert table.loc["t1", "per_draw"] == "+10.0 / +14.0"
+    assert table.loc["t1", "draws_for_8"] >= 1
