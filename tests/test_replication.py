@@ -14,7 +14,7 @@ from lerobot_phasecure.engine.curation import curate
 from lerobot_phasecure.engine.diagnostics import load_ground_truth
 from lerobot_phasecure.engine.metric_choice import select_from_labels
 from lerobot_phasecure.experiments.cells import Cell, curate_cell, curation_spec, draw_labels
-from lerobot_phasecure.experiments.config import load_experiment
+from lerobot_phasecure.experiments.config import EXPERIMENTS_DIR, load_experiment
 from lerobot_phasecure.experiments.replication import (
     draws_needed,
     hierarchical_bootstrap,
@@ -128,3 +128,33 @@ def test_paired_table_has_per_task_and_pooled_rows():
     assert table.loc["pooled", "draws"] == 2 and table.loc["pooled", "seeds"] == 20
     assert table.loc["t1", "per_draw"] == "+10.0 / +14.0"
     assert table.loc["t1", "draws_for_8"] >= 1
+
+
+def test_label_draws_over_dataset_draws_label_k_episodes_on_each(contaminated_dataset, tmp_path):
+    import json
+    import shutil
+
+    from lerobot_phasecure.experiments.cells import dataset_dir
+    from lerobot_phasecure.experiments.label_draws import main
+
+    truth = load_ground_truth(contaminated_dataset)
+    raw = json.loads((EXPERIMENTS_DIR / "replication_draw1.json").read_text())
+    configs = []
+    for seed in (0, 1):  # two "dataset draws" that share the fixture's episodes
+        cfg = {**raw, "name": f"draw{seed}", "tasks": ["libero_object_0"], "dataset_seed": seed,
+               "num_episodes": len(truth), "num_clean": int((~truth["defective"].astype(bool)).sum()), "keep": 12,
+               "data_dir": str(tmp_path / "data")}  # fmt: skip
+        path = tmp_path / f"draw{seed}.json"
+        path.write_text(json.dumps(cfg))
+        shutil.copytree(contaminated_dataset, dataset_dir(load_experiment(path)) / "libero_object_0")
+        configs.append(str(path))
+    out = tmp_path / "out"
+    assert main(["--configs", ",".join(configs), "--k", "4,8", "--draws", "2", "--output", str(out)]) == 0
+    frame = pd.read_csv(out / "draws.csv")
+    assert set(frame["dataset_draw"]) == {"draw0", "draw1"} and set(frame["k"]) == {4, 8}
+    for k, sub in frame.groupby("k"):
+        assert (sub["num_unlabelled"] == len(truth) - k).all()
+        labelled = sub[sub.ranking == "labels:phase_gated"]["labels"].map(json.loads)
+        assert all(len(lab["good"]) == k // 2 and len(lab["bad"]) == k // 2 for lab in labelled)
+    assert "sweep:phase_gated" not in set(frame["ranking"])  # no sweep ran: no selection to compare
+    assert "| 8 | libero_object_0 | labels:phase_gated |" in (out / "README.md").read_text()

@@ -8,6 +8,12 @@ it, on the same unlabelled episodes: the sweep's selection (from the committed r
 and the label-free choice (`choose_metrics`). No training, no rollouts.
 
     python -m lerobot_phasecure.experiments.label_draws --datasets=DIR --output=results/label_selection
+
+Over the replication's dataset draws (each with its own datasets and sweep), with k labelled
+episodes (half clean, half defective) for each k:
+
+    python -m lerobot_phasecure.experiments.label_draws --configs=replication_draw0,replication_draw1 \
+        --k=4,8 --output=results/label_selection/replication
 """
 
 from __future__ import annotations
@@ -28,7 +34,8 @@ from lerobot_phasecure.engine.episodes import load_episodes
 from lerobot_phasecure.engine.io import atomic_write_frame, atomic_write_text
 from lerobot_phasecure.engine.metric_choice import choose_metrics, select_from_labels
 from lerobot_phasecure.engine.strategies import Selection
-from lerobot_phasecure.experiments.cells import draw_labels
+from lerobot_phasecure.experiments.cells import dataset_dir, draw_labels
+from lerobot_phasecure.experiments.config import load_experiment
 
 
 def run_task(root: Path, sweep: Selection | None, draws: int, good: int, bad: int, seed: int) -> list[dict]:
@@ -75,9 +82,64 @@ def summarise(frame: pd.DataFrame) -> pd.DataFrame:
     return out.rename(columns={"count": "draws"})
 
 
+def run_configs(args) -> int:
+    """Every dataset draw of `args.configs` (its datasets, its sweep's selection) and every k."""
+    rows = []
+    for name in args.configs.split(","):
+        cfg = load_experiment(name)
+        for task in cfg.tasks:
+            root = dataset_dir(cfg) / task
+            if not (root / "meta" / "info.json").is_file():
+                print(f"skip {name} {task}: no dataset at {root}", file=sys.stderr)
+                continue
+            sel_path = Path(args.results_dir) / cfg.name / "selection" / f"{task}.json"
+            sweep = Selection.load(sel_path) if sel_path.is_file() else None
+            for k in (int(x) for x in args.k.split(",")):
+                found = run_task(root, sweep, args.draws, k // 2, k - k // 2, args.seed)
+                rows += [{"dataset_draw": cfg.name, "k": k, **r} for r in found]
+    frame = pd.DataFrame(rows).rename(columns={"draw": "label_draw"})
+    out = Path(args.output)
+    atomic_write_frame(frame, out / "draws.csv")
+    keys = ["k", "task", "ranking"]
+    summary = frame.groupby(keys, sort=False)["auroc_unlabelled"].agg(["mean", "min", "max", "count"]).reset_index()
+    per_draw = frame.groupby([*keys, "dataset_draw"], sort=False)["auroc_unlabelled"].mean().unstack("dataset_draw")
+    atomic_write_frame(summary, out / "summary.csv")
+    command = "python -m lerobot_phasecure.experiments.label_draws " + " ".join(args.argv)
+    text = [
+        "# Metrics chosen from k labelled episodes, on every dataset draw: detection on the rest",
+        "",
+        f"Command: `{command}` on {platform.machine()} Linux, {os.cpu_count()} CPU cores, no GPU, after "
+        "`phasecure reproduce --config=<draw>` for each draw (its datasets and its sweep's selection).",
+        "",
+        f"Per dataset draw and task, {args.draws} label draws (seeds {args.seed} to {args.seed + args.draws - 1}) of "
+        "k labelled episodes, half clean and half defective (the ground truth plays the labeller); AUROC on the "
+        "episodes not labelled. `labels:*`: the metrics `phasecure select` chose from the labels; "
+        "`sweep:phase_gated`: that draw's own sweep (trained and rolled out in simulation); `sweep_free:*`: the "
+        "label-free choice. `count` is dataset draws x label draws. The closed-loop `labels` condition of the "
+        "replication is `labels:phase_gated` with k = 8 and label seed 0.",
+        "",
+        "| k | task | ranking | mean AUROC | min | max | count |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    text += [
+        f"| {r.k} | {r.task} | {r.ranking} | {r.mean:.3f} | {r.min:.3f} | {r.max:.3f} | {r.count} |"
+        for r in summary.itertuples()
+    ]
+    text += ["", "Mean AUROC per dataset draw:", "", "| k | task | ranking | " + " | ".join(per_draw.columns) + " |"]
+    text.append("|---|---|---|" + "---|" * len(per_draw.columns))
+    for idx, r in per_draw.iterrows():
+        text.append("| " + " | ".join(map(str, idx)) + " | " + " | ".join(f"{v:.3f}" for v in r) + " |")
+    atomic_write_text(out / "README.md", "\n".join(text) + "\n")
+    print("\n".join(text))
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--datasets", required=True, help="folder with one contaminated dataset per task")
+    parser.add_argument("--datasets", help="folder with one contaminated dataset per task")
+    parser.add_argument("--configs", help="experiment configs, comma-separated: every draw's datasets and sweep")
+    parser.add_argument("--k", default="4,8", help="with --configs: labelled episodes, comma-separated")
+    parser.add_argument("--results_dir", default="results", help="with --configs: where the sweeps' selections are")
     parser.add_argument("--tasks", nargs="*", default=["libero_object_0", "libero_spatial_0", "libero_goal_8"])
     parser.add_argument("--selections", default="results/paper/selection", help="the sweep's selection files")
     parser.add_argument("--output", default="results/label_selection")
@@ -86,6 +148,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--bad", type=int, default=4)
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)
+    args.argv = argv if argv is not None else sys.argv[1:]
+    if args.configs:
+        return run_configs(args)
+    if not args.datasets:
+        parser.error("give --datasets (one dataset folder) or --configs (the replication's draws)")
     rows = []
     for task in args.tasks:
         root = Path(args.datasets) / task
