@@ -86,3 +86,23 @@ def test_auto_on_the_command_line_and_in_the_filter(datasets, tmp_path):
         repo_id="local/c20", root=str(batch.root), filter="uniform", filter_metric="gripper_timing", filter_keep="auto"
     )
     assert cfg.filter_kept_episodes == np.flatnonzero(~episodes.defective).tolist()
+
+
+@pytest.mark.parametrize("num_defective, never_grasp", [(20, 3), (0, 0)])
+def test_auto_on_an_so101_gripper_that_rests_closed(tmp_path, num_defective, never_grasp):
+    """Data shaped like an SO-101 follower's (gripper resting closed, joint space, no phase
+    labels, failed grasps): the rule keeps every clean episode of a clean set and, with a
+    quarter defective, drops most of them while losing at most a tenth of the clean ones."""
+    eps = make_episodes(80, num_defective=num_defective, never_grasp=never_grasp, seed=11, joint_space=True,
+                        gripper_profile="rest_closed", transport_frames=(30, 60))  # fmt: skip
+    root = tmp_path / "so101_rest_closed"
+    write_dataset(eps, root, repo_id="someone/so101_rest_closed", with_phase_labels=False)
+    result = curate(root, "uniform", metric="gripper_timing", keep_fraction="auto")
+    kept = np.asarray(result.kept_episodes)
+    clean_lost = int((~eps.defective).sum() - (~eps.defective[kept]).sum())
+    assert clean_lost <= 0.1 * (~eps.defective).sum()
+    if num_defective:
+        assert result.settings["keep_rule"]["separated"]
+        assert eps.defective[kept].sum() <= 0.5 * eps.defective.sum()
+    else:
+        assert len(kept) == 80
