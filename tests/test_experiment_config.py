@@ -20,7 +20,7 @@ def test_replication_draws_are_the_paper_on_their_own_dataset_seed(draw):
     same = {k: v for k, v in paper.to_dict().items() if k not in ("name", "notes", "conditions", "dataset_seed")}
     assert {k: cfg.to_dict()[k] for k in same} == same
     assert cfg.dataset_seed == draw and cfg.name == f"replication_draw{draw}"
-    need = {"oracle", "contaminated", "uniform", "global_candidates", "phase_gated", "phase_gated_threshold"}
+    need = {"oracle", "contaminated", "uniform", "global_swept", "phase_gated", "phase_gated_threshold"}
     assert need | {"sweep_free", "labels"} <= set(cfg.conditions)
 
 

@@ -158,3 +158,22 @@ def test_label_draws_over_dataset_draws_label_k_episodes_on_each(contaminated_da
         assert all(len(lab["good"]) == k // 2 and len(lab["bad"]) == k // 2 for lab in labelled)
     assert "sweep:phase_gated" not in set(frame["ranking"])  # no sweep ran: no selection to compare
     assert "| 8 | libero_object_0 | labels:phase_gated |" in (out / "README.md").read_text()
+
+
+def test_global_swept_runs_every_candidate_on_the_sweep_seed_then_the_best_on_the_others():
+    from lerobot_phasecure.experiments.runner import condition_cells, swept_global_cells
+
+    cfg = load_experiment("replication_draw1")
+    first = condition_cells(cfg, "libero_goal_8", dependent=False)
+    candidates = [c for c in first if c.condition.startswith("global:")]
+    assert {c.seed for c in candidates} == {cfg.sweep_seed} and len(candidates) == len(cfg.candidates)
+    assert len(first) == len(set(first))
+
+    done = {c: {"success_rate": 0.5} for c in candidates[:-1]}
+    assert swept_global_cells(cfg, "libero_goal_8", done) == []  # a candidate has not run yet
+    done[candidates[-1]] = {"success_rate": 0.9}
+    done[candidates[1]] = {"success_rate": 0.9}  # a tie goes to the earlier candidate
+    chosen = swept_global_cells(cfg, "libero_goal_8", done)
+    assert {c.condition for c in chosen} == {f"global:{cfg.candidates[1]}"}
+    assert sorted(c.seed for c in chosen) == sorted(s for s in cfg.seeds if s != cfg.sweep_seed)
+    assert swept_global_cells(load_experiment("paper"), "libero_goal_8", done) == []  # not asked for

@@ -25,6 +25,7 @@ CONDITIONS = (
     "sweep_free",  # phase_gated with the label-free choice of metric per phase (no sweep)
     "sweep_free_global",  # global with the label-free choice of whole-trajectory metric
     "labels",  # phase_gated with the metrics `phasecure select` chooses from a few labelled episodes
+    "global_swept",  # every candidate as global on the sweep seed, then the best of them on every seed
 )
 # Conditions that use the sweep's per-phase selection: they run once the sweep has finished.
 SELECTION_DEPENDENT = ("phase_gated", "phase_gated_threshold", "worst_phase", "weighted")

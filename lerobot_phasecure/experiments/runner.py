@@ -59,9 +59,26 @@ def condition_cells(cfg: ExperimentConfig, task: str, dependent: bool) -> list[C
                 continue
             if condition == "global_candidates":
                 cells += [Cell(task, f"global:{m}", seed) for m in cfg.candidates]
+            elif condition == "global_swept":  # the candidates on the sweep seed; the chosen one later
+                cells += [Cell(task, f"global:{m}", seed) for m in cfg.candidates] if seed == cfg.sweep_seed else []
             else:
                 cells.append(Cell(task, condition, seed))
-    return cells
+    if not dependent and "global_swept" in cfg.conditions and cfg.sweep_seed not in cfg.seeds:
+        cells += [Cell(task, f"global:{m}", cfg.sweep_seed) for m in cfg.candidates]
+    return list(dict.fromkeys(cells))  # global_candidates and global_swept share cells
+
+
+def swept_global_cells(cfg: ExperimentConfig, task: str, done: dict[Cell, dict]) -> list[Cell]:
+    """With `global_swept`: once every candidate has run as global on the sweep seed, the
+    best of them (ties: the earlier candidate) on the other seeds; before that, none. The
+    global analogue of the per-phase sweep, at the cost of one seed per candidate."""
+    if "global_swept" not in cfg.conditions:
+        return []
+    on_sweep_seed = [done.get(Cell(task, f"global:{m}", cfg.sweep_seed)) for m in cfg.candidates]
+    if any(r is None for r in on_sweep_seed):
+        return []
+    best = max(range(len(cfg.candidates)), key=lambda i: (on_sweep_seed[i]["success_rate"], -i))
+    return [Cell(task, f"global:{cfg.candidates[best]}", s) for s in cfg.seeds if s != cfg.sweep_seed]
 
 
 def load_result(path: Path, key: str) -> dict | None:
@@ -302,6 +319,17 @@ def finished_cells(cfg: ExperimentConfig, results_dir: str | Path = "results") -
             if result.get("key") == _key_on_stack(cell, cfg, selections.get(task), stack):
                 done[cell] = result
                 stacks.setdefault(_stack_id(stack), []).append(cell)
+        # The swept global's other seeds, known once its candidates on the sweep seed are read.
+        for cell in swept_global_cells(cfg, task, done):
+            path = cell_path(results, cell)
+            try:
+                result = json.loads(path.read_text())
+                stack = payload_stack(result["payload"])
+            except (FileNotFoundError, json.JSONDecodeError, KeyError, TypeError):
+                continue
+            if result.get("key") == _key_on_stack(cell, cfg, None, stack):
+                done[cell] = result
+                stacks.setdefault(_stack_id(stack), []).append(cell)
     return done, selections, stacks
 
 
@@ -379,7 +407,9 @@ def run_experiment(
         main = [c for c in independent if not c.condition.startswith("global:")]
         first = main + (sweep_cells(cfg, task) if needs_sweep else []) + candidates
         done.update(run_cells(first, cfg, results, work, pool, {}, progress))
+        swept = swept_global_cells(cfg, task, done)
         if not needs_sweep:
+            done.update(run_cells(swept, cfg, results, work, pool, {}, progress))
             continue
         selection = select_metrics(
             cfg, task, {c: r for c, r in done.items() if c.condition == "sweep" and c.task == task}
@@ -393,7 +423,9 @@ def run_experiment(
             extra={"task": task, "sweep_success": selection["sweep_success"], "sweep_seed": cfg.sweep_seed},
         ).save(results / "selection" / f"{task}.json")
         done.update(
-            run_cells(condition_cells(cfg, task, dependent=True), cfg, results, work, pool, selections, progress)
+            run_cells(
+                condition_cells(cfg, task, dependent=True) + swept, cfg, results, work, pool, selections, progress
+            )
         )
     wall = time.perf_counter() - t0
     write_detection(full, results_dir)
