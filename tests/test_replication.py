@@ -177,3 +177,18 @@ def test_global_swept_runs_every_candidate_on_the_sweep_seed_then_the_best_on_th
     assert {c.condition for c in chosen} == {f"global:{cfg.candidates[1]}"}
     assert sorted(c.seed for c in chosen) == sorted(s for s in cfg.seeds if s != cfg.sweep_seed)
     assert swept_global_cells(load_experiment("paper"), "libero_goal_8", done) == []  # not asked for
+
+
+def test_verdict_reads_the_pooled_row_and_says_when_draw_variance_is_unknown():
+    from lerobot_phasecure.experiments.replication import verdict
+
+    values = {}
+    for task in ("t1", "t2"):
+        for d, shift in (("d0", -30), ("d1", -20)):
+            values[(task, d)] = {"phase_gated": [40.0 + shift, 42 + shift, 38 + shift], "uniform": [40.0, 42, 38]}
+    two = paired_table(_runs(values), pairs=(("phase_gated", "uniform"),), n=2000)
+    (line,) = verdict(two)
+    assert "phase_gated is worse than uniform" in line and "projected" in line
+    one = paired_table(_runs({k: v for k, v in values.items() if k[1] == "d0"}), pairs=(("phase_gated", "uniform"),))
+    (line,) = verdict(one)
+    assert "unknown" in line and "reaches" not in line

@@ -209,7 +209,10 @@ def _md(frame: pd.DataFrame) -> str:
 
 
 def verdict(paired: pd.DataFrame) -> list[str]:
-    """One sentence per headline comparison, read off the pooled row."""
+    """One sentence per headline comparison, read off the pooled row. The power is judged
+    by the wider of the bootstrap half-width and the one the variance components project
+    (with few draws the bootstrap over draws is too narrow); with one draw per task the
+    between-draw variance is unknown and the interval holds seed noise only."""
     lines = []
     for a, b in HEADLINE:
         row = paired[(paired.a == a) & (paired.b == b) & (paired.task == "pooled")]
@@ -222,16 +225,23 @@ def verdict(paired: pd.DataFrame) -> list[str]:
             word = f"{a} is better than {b}"
         else:
             word = f"{a} and {b} are not told apart"
-        power = "reaches" if r.half_width <= TARGET_HALF_WIDTH else "does not reach"
-        need = (
-            ""
-            if r.draws_for_8 is None or (isinstance(r.draws_for_8, float) and math.isnan(r.draws_for_8))
-            else (f"; by the draws' own variance components about {int(r.draws_for_8)} draws per task would")
+        head = (
+            f"- {a} - {b}, pooled over {r.draws} draw(s) per task: {r.mean_a_minus_b:+.1f} points "
+            f"(95% hierarchical interval {r.ci_low:+.1f} to {r.ci_high:+.1f}): {word}"
         )
+        projected = r.projected_half_width
+        if r.draws < 2 or projected != projected:  # NaN: no between-draw variance estimate
+            lines.append(
+                f"{head}, at the seeds' noise only: with one draw per task the variance between dataset "
+                "draws is unknown, so this interval is too narrow for a claim about the method."
+            )
+            continue
+        width = max(r.half_width, projected)
+        power = "reaches" if width <= TARGET_HALF_WIDTH else "does not reach"
         lines.append(
-            f"- {a} - {b}, pooled over {r.draws} draws per task: {r.mean_a_minus_b:+.1f} points "
-            f"(95% hierarchical interval {r.ci_low:+.1f} to {r.ci_high:+.1f}): {word}. The half-width "
-            f"{r.half_width:.1f} {power} the target of {TARGET_HALF_WIDTH:g}{need}."
+            f"{head}. Half-width {r.half_width:.1f} by the bootstrap, {projected:.1f} projected from the "
+            f"variance components: it {power} the target of {TARGET_HALF_WIDTH:g} points; about "
+            f"{int(r.draws_for_8)} draws per task would."
         )
     return lines
 
