@@ -4,6 +4,7 @@ dataset draws."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -89,7 +90,9 @@ def test_hierarchical_interval_sees_the_spread_between_draws_that_seeds_alone_hi
     assert est == pytest.approx(0.0)
     assert lo < -15 and hi > 15  # resampling draws: a replicate is often one draw twice
     s2_draw, s2_seed, seeds = variance_components(one_task["t"])
-    assert s2_draw > 350 and s2_seed < 1 and seeds == 5
+    # Draw means +20 and -20: their variance (ddof 1) is 800, less the seeds' share 0.5 / 5.
+    assert s2_seed == pytest.approx(0.5) and seeds == 5
+    assert s2_draw == pytest.approx(800 - 0.5 / 5)
 
     # The same seed values all in one draw: no between-draw variance can be estimated.
     single = {"t": {"d0": np.array([20.0, 21, 19, 20, 20])}}
@@ -125,9 +128,14 @@ def test_paired_table_has_per_task_and_pooled_rows():
     assert list(table.index) == ["t1", "t2", "pooled"]
     assert table.loc["t1", "mean_a_minus_b"] == pytest.approx(12.0)
     assert table.loc["pooled", "mean_a_minus_b"] == pytest.approx(2.0)
-    assert table.loc["pooled", "draws"] == 2 and table.loc["pooled", "seeds"] == 20
-    assert table.loc["t1", "per_draw"] == "+10.0 / +14.0"
-    assert table.loc["t1", "draws_for_8"] >= 1
+    assert table.loc["pooled", "draws"] == 2 and table.loc["pooled", "differences"] == 20
+    assert table.loc["t1", "per_draw"] == "d0: +10.0; d1: +14.0"
+    # t1's draws differ by 4 points and its seeds by 2: one draw already gives +-8 there. t2's
+    # draws differ by 40 points: the target needs many.
+    assert table.loc["t1", "draws_for_8"] == 1 and table.loc["t1", "half_width"] < 8
+    wide = {**values, ("t2", "d1"): {"phase_gated": [80.0] * 5, "uniform": [50.0, 52, 48, 50, 50]}}
+    t2 = paired_table(_runs(wide), pairs=(("phase_gated", "uniform"),), n=2000).set_index("task").loc["t2"]
+    assert t2.draws_for_8 > 10 and t2.projected_half_width > 8
 
 
 def test_label_draws_over_dataset_draws_label_k_episodes_on_each(contaminated_dataset, tmp_path):
@@ -167,7 +175,10 @@ def test_global_swept_runs_every_candidate_on_the_sweep_seed_then_the_best_on_th
     first = condition_cells(cfg, "libero_goal_8", dependent=False)
     candidates = [c for c in first if c.condition.startswith("global:")]
     assert {c.seed for c in candidates} == {cfg.sweep_seed} and len(candidates) == len(cfg.candidates)
-    assert len(first) == len(set(first))
+    both = dataclasses.replace(cfg, conditions=[*cfg.conditions, "global_candidates"])
+    cells = condition_cells(both, "libero_goal_8", dependent=False)
+    assert len(cells) == len(set(cells))  # global_candidates and global_swept share the sweep-seed cells
+    assert sum(c.condition.startswith("global:") for c in cells) == len(cfg.candidates) * len(cfg.seeds)
 
     done = {c: {"success_rate": 0.5} for c in candidates[:-1]}
     assert swept_global_cells(cfg, "libero_goal_8", done) == []  # a candidate has not run yet
@@ -192,3 +203,69 @@ def test_verdict_reads_the_pooled_row_and_says_when_draw_variance_is_unknown():
     one = paired_table(_runs({k: v for k, v in values.items() if k[1] == "d0"}), pairs=(("phase_gated", "uniform"),))
     (line,) = verdict(one)
     assert "unknown" in line and "reaches" not in line
+
+
+def test_unequal_seed_counts_take_the_seed_share_by_the_harmonic_mean():
+    # No variance between draws: both draws centre on 0; 2 seeds in one, 10 in the other.
+    rng = np.random.default_rng(0)
+    small, large = rng.normal(0, 10, 2), rng.normal(0, 10, 10)
+    small, large = small - small.mean(), large - large.mean()
+    s2_draw, s2_seed, seeds = variance_components({"a": small, "b": large})
+    assert seeds == pytest.approx(2 / (1 / 2 + 1 / 10)) and s2_draw == 0.0
+
+
+def test_a_task_with_one_seed_per_draw_has_no_variance_estimate_and_no_crash():
+    diffs = {"t": {"d0": np.array([10.0]), "d1": np.array([-10.0])}}
+    s2_draw, s2_seed, _ = variance_components(diffs["t"])
+    assert math.isnan(s2_draw) and math.isnan(s2_seed)
+    runs = _runs(
+        {
+            ("t", "d0"): {"phase_gated": [50.0], "uniform": [40.0]},
+            ("t", "d1"): {"phase_gated": [30.0], "uniform": [40.0]},
+        }
+    )
+    row = paired_table(runs, pairs=(("phase_gated", "uniform"),), n=500).iloc[0]
+    assert row.draws_for_8 is None and math.isnan(row.projected_half_width)
+
+
+def test_held_out_leaves_out_each_draws_sweep_seed_for_the_sweep_chosen_pairs():
+    from lerobot_phasecure.experiments.replication import held_out_table
+
+    values = {("t", d): {"phase_gated": [10.0, 20, 30], "uniform": [0.0, 0, 0], "oracle": [1.0, 1, 1],
+                         "contaminated": [0.0, 0, 0]} for d in ("d0", "d1")}  # fmt: skip
+    runs = _runs(values)
+    table = held_out_table(runs, {"d0": 0, "d1": 2}, n=500).set_index(["a", "b"])
+    assert ("oracle", "contaminated") not in table.index  # nothing chosen on the sweep seed
+    assert table.loc[("phase_gated", "uniform"), "per_draw"] == "d0: +25.0; d1: +15.0"
+
+
+def test_finished_cells_reads_the_swept_globals_other_seeds_once_its_choice_is_known(tmp_path):
+    import json
+
+    from lerobot_phasecure.experiments.cells import cell_key, cell_payload
+    from lerobot_phasecure.experiments.runner import cell_path, finished_cells
+
+    cfg = dataclasses.replace(load_experiment("replication_draw1"), tasks=["libero_goal_8"])
+    results = tmp_path / "results"
+
+    def write(cell, rate):
+        payload = cell_payload(cell, cfg, None)
+        path = cell_path(results / cfg.name, cell)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps({"key": cell_key(payload), "payload": payload, "success_rate": rate}))
+
+    rates = dict(zip(cfg.candidates, [0.2, 0.7, 0.5, 0.1, 0.3, 0.6], strict=True))
+    for metric, rate in rates.items():
+        write(Cell("libero_goal_8", f"global:{metric}", cfg.sweep_seed), rate)
+    others = [s for s in cfg.seeds if s != cfg.sweep_seed]
+    write(Cell("libero_goal_8", "global:smoothness", others[0]), 0.9)  # not the choice: never read
+    done, _, _ = finished_cells(cfg, results)
+    assert {c.condition for c in done} == {f"global:{m}" for m in cfg.candidates}
+    assert all(c.seed == cfg.sweep_seed for c in done)
+
+    best = max(rates, key=rates.get)
+    for seed in others:
+        write(Cell("libero_goal_8", f"global:{best}", seed), 0.4)
+    done, _, _ = finished_cells(cfg, results)
+    assert {c.seed for c in done if c.condition == f"global:{best}"} == set(cfg.seeds)
+    assert Cell("libero_goal_8", "global:smoothness", others[0]) not in done

@@ -38,18 +38,20 @@ from lerobot_phasecure.experiments.cells import dataset_dir, draw_labels
 from lerobot_phasecure.experiments.config import load_experiment
 
 
-def run_task(root: Path, sweep: Selection | None, draws: int, good: int, bad: int, seed: int) -> list[dict]:
+def run_task(
+    root: Path, sweep: Selection | None, draws: int, good: int, bad: int, seed: int, candidates: list[str] | None = None
+) -> list[dict]:
     batch = load_episodes(root)
     truth = load_ground_truth(root)
     defective = truth.loc[batch.episode_index, "defective"].to_numpy(dtype=bool)
     clean_idx = batch.episode_index[~defective]
     bad_idx = batch.episode_index[defective]
-    free = choose_metrics(batch)
+    free = choose_metrics(batch, candidates)
     rows = []
     for draw in range(draws):
         labels = draw_labels(clean_idx, bad_idx, good, bad, seed + draw)
         unlabelled = ~np.isin(batch.episode_index, labels["good"] + labels["bad"])
-        chosen = select_from_labels(batch, labels)
+        chosen = select_from_labels(batch, labels, candidates)
         rankings = {
             "labels:phase_gated": curate(batch, "phase_gated", selection=chosen),
             "labels:uniform": curate(batch, "uniform", metric=chosen.uniform_metric, selection=chosen),
@@ -95,7 +97,7 @@ def run_configs(args) -> int:
             sel_path = Path(args.results_dir) / cfg.name / "selection" / f"{task}.json"
             sweep = Selection.load(sel_path) if sel_path.is_file() else None
             for k in (int(x) for x in args.k.split(",")):
-                found = run_task(root, sweep, args.draws, k // 2, k - k // 2, args.seed)
+                found = run_task(root, sweep, args.draws, k // 2, k - k // 2, args.seed, list(cfg.candidates))
                 rows += [{"dataset_draw": cfg.name, "k": k, **r} for r in found]
     frame = pd.DataFrame(rows).rename(columns={"draw": "label_draw"})
     out = Path(args.output)

@@ -31,7 +31,7 @@ from lerobot_phasecure.engine.io import atomic_write_frame, atomic_write_text
 from lerobot_phasecure.experiments.cells import describe_stack
 from lerobot_phasecure.experiments.config import ExperimentConfig, load_experiment
 from lerobot_phasecure.experiments.runner import finished_cells
-from lerobot_phasecure.experiments.tables import candidates_frame, results_frame, swept_global
+from lerobot_phasecure.experiments.tables import SWEEP_CHOSEN, candidates_frame, results_frame, swept_global
 
 # The comparisons of the replication, A - B. The first two are the paper's headline (phase-
 # gated against the same metric applied uniformly, and against a global metric chosen the
@@ -125,13 +125,15 @@ def variance_components(by_draw: dict[str, np.ndarray]) -> tuple[float, float, f
     """(between-draw variance, within-draw seed variance, seeds per draw) of one task's
     differences, by the one-way random-effects moments: the seed variance pooled within
     draws, the draw variance the variance of the draw means less the seeds' share of it
-    (at least 0; nan with a single draw)."""
+    (at least 0; nan with a single draw or with no draw of two seeds)."""
     draws = list(by_draw.values())
-    seeds = float(np.mean([d.size for d in draws]))
+    # The mean of draw means carries seed variance s2_seed * mean(1 / n_i): the harmonic
+    # mean of the seed counts is the "seeds per draw" that makes s2_seed / seeds that share.
+    seeds = len(draws) / sum(1.0 / d.size for d in draws)
     within = [d.var(ddof=1) * (d.size - 1) for d in draws if d.size > 1]
     dof = sum(d.size - 1 for d in draws if d.size > 1)
     s2_seed = float(sum(within) / dof) if dof else float("nan")
-    if len(draws) < 2:
+    if len(draws) < 2 or math.isnan(s2_seed):
         return float("nan"), s2_seed, seeds
     s2_means = float(np.var([d.mean() for d in draws], ddof=1))
     return max(0.0, s2_means - s2_seed / seeds), s2_seed, seeds
@@ -151,6 +153,10 @@ def draws_needed(components: list[tuple[float, float, float]], target: float = T
 
 
 def paired_table(runs: pd.DataFrame, pairs=PAIRS, *, n: int = 10_000) -> pd.DataFrame:
+    """Per pair, task and pooled: the estimate, its hierarchical interval, the difference on
+    each draw, wins / ties / losses over the (draw, seed) differences, the variance
+    components and the power they project. A pooled row's `draws` is the fewest any task
+    has; its `differences` counts every (task, draw, seed) difference."""
     rows = []
     for a, b in pairs:
         diffs = paired_diffs(runs, a, b)
@@ -159,37 +165,51 @@ def paired_table(runs: pd.DataFrame, pairs=PAIRS, *, n: int = 10_000) -> pd.Data
         est = hierarchical_bootstrap(diffs, n=n)
         comps = {t: variance_components(d) for t, d in diffs.items()}
         for task, (mean, lo, hi) in est.items():
-            by_draw = diffs if task == "pooled" else {task: diffs[task]}
-            cells = [d for t in by_draw.values() for d in t.values()]
-            flat = np.concatenate(cells)
+            by_task = diffs if task == "pooled" else {task: diffs[task]}
+            flat = np.concatenate([d for t in by_task.values() for d in t.values()])
             chosen = list(comps.values()) if task == "pooled" else [comps[task]]
             known = all(not math.isnan(c[0]) for c in chosen)
-            draws = min(len(t) for t in by_draw.values())
+            draws = min(len(t) for t in by_task.values())
+            names = list(dict.fromkeys(d for t in by_task.values() for d in t))
+            per_draw = {d: np.mean([t[d].mean() for t in by_task.values() if d in t]) for d in names}
+            half, projected = (hi - lo) / 2, projected_half_width(chosen, draws) if known else float("nan")
             rows.append(
                 {
                     "a": a,
                     "b": b,
                     "task": task,
                     "draws": draws,
-                    "seeds": int(flat.size),
+                    "differences": int(flat.size),
                     "mean_a_minus_b": round(mean, 1),
                     "ci_low": round(lo, 1),
                     "ci_high": round(hi, 1),
-                    "half_width": round((hi - lo) / 2, 1),
-                    "per_draw": " / ".join(
-                        f"{np.mean([t[d].mean() for t in by_draw.values() if d in t]):+.1f}"
-                        for d in dict.fromkeys(d for t in by_draw.values() for d in t)
-                    ),
+                    "half_width": round(half, 1),
+                    "per_draw": "; ".join(f"{d}: {v:+.1f}" for d, v in per_draw.items()),
                     "wins": int((flat > 0).sum()),
                     "ties": int((flat == 0).sum()),
                     "losses": int((flat < 0).sum()),
                     "s_draw": round(math.sqrt(chosen[0][0]), 1) if len(chosen) == 1 and known else float("nan"),
                     "s_seed": round(math.sqrt(chosen[0][1]), 1) if len(chosen) == 1 else float("nan"),
-                    "projected_half_width": round(projected_half_width(chosen, draws), 1) if known else float("nan"),
-                    "draws_for_8": draws_needed(chosen) if known else None,
+                    "projected_half_width": round(projected, 1),
+                    # The draws per task for the target, from the wider of the two half-widths
+                    # (a half-width shrinks as one over the square root of the draws).
+                    "draws_for_8": (
+                        max(draws_needed(chosen), math.ceil(draws * (max(half, projected) / TARGET_HALF_WIDTH) ** 2))
+                        if known
+                        else None
+                    ),
                 }
             )
     return pd.DataFrame(rows)
+
+
+def held_out_table(runs: pd.DataFrame, sweep_seeds: dict[str, int], *, n: int = 10_000) -> pd.DataFrame:
+    """`paired_table` without each draw's sweep seed, for the pairs with a condition chosen
+    on it (the per-phase sweep's, or the swept global's choice): that seed both chose and
+    evaluated the choice, so the comparison on it is optimistic for the chosen condition."""
+    pairs = [p for p in PAIRS if SWEEP_CHOSEN & set(p)]
+    keep = runs["seed"] != runs["draw"].map(sweep_seeds)
+    return paired_table(runs[keep], pairs, n=n)
 
 
 def success_table(runs: pd.DataFrame) -> pd.DataFrame:
@@ -208,41 +228,45 @@ def _md(frame: pd.DataFrame) -> str:
     return "\n".join([head, rule, *body])
 
 
-def verdict(paired: pd.DataFrame) -> list[str]:
-    """One sentence per headline comparison, read off the pooled row. The power is judged
-    by the wider of the bootstrap half-width and the one the variance components project
-    (with few draws the bootstrap over draws is too narrow); with one draw per task the
-    between-draw variance is unknown and the interval holds seed noise only."""
+def verdict(paired: pd.DataFrame, held_out: pd.DataFrame | None = None) -> list[str]:
+    """One sentence per headline comparison, read off the pooled row (and the same without
+    the sweep seed). The power is judged by the wider of the bootstrap half-width and the
+    one the variance components project (with few draws the bootstrap over draws is too
+    narrow); with one draw per task the between-draw variance is unknown and the interval
+    holds seed noise only."""
     lines = []
     for a, b in HEADLINE:
-        row = paired[(paired.a == a) & (paired.b == b) & (paired.task == "pooled")]
-        if not len(row):
-            continue
-        r = row.iloc[0]
-        if r.ci_high < 0:
-            word = f"{a} is worse than {b}"
-        elif r.ci_low > 0:
-            word = f"{a} is better than {b}"
-        else:
-            word = f"{a} and {b} are not told apart"
-        head = (
-            f"- {a} - {b}, pooled over {r.draws} draw(s) per task: {r.mean_a_minus_b:+.1f} points "
-            f"(95% hierarchical interval {r.ci_low:+.1f} to {r.ci_high:+.1f}): {word}"
-        )
-        projected = r.projected_half_width
-        if r.draws < 2 or projected != projected:  # NaN: no between-draw variance estimate
-            lines.append(
-                f"{head}, at the seeds' noise only: with one draw per task the variance between dataset "
-                "draws is unknown, so this interval is too narrow for a claim about the method."
+        for frame, where in ((paired, "all seeds"), (held_out, "without the sweep seed")):
+            if frame is None or not len(frame):
+                continue
+            row = frame[(frame.a == a) & (frame.b == b) & (frame.task == "pooled")]
+            if not len(row):
+                continue
+            r = row.iloc[0]
+            if r.ci_high < 0:
+                word = f"{a} is worse than {b}"
+            elif r.ci_low > 0:
+                word = f"{a} is better than {b}"
+            else:
+                word = f"{a} and {b} are not told apart"
+            head = (
+                f"- {a} - {b} ({where}), pooled over {r.draws} draw(s) per task: {r.mean_a_minus_b:+.1f} points "
+                f"(95% hierarchical interval {r.ci_low:+.1f} to {r.ci_high:+.1f}): {word}"
             )
-            continue
-        width = max(r.half_width, projected)
-        power = "reaches" if width <= TARGET_HALF_WIDTH else "does not reach"
-        lines.append(
-            f"{head}. Half-width {r.half_width:.1f} by the bootstrap, {projected:.1f} projected from the "
-            f"variance components: it {power} the target of {TARGET_HALF_WIDTH:g} points; about "
-            f"{int(r.draws_for_8)} draws per task would."
-        )
+            projected = r.projected_half_width
+            if r.draws < 2 or projected != projected:  # NaN: no between-draw variance estimate
+                lines.append(
+                    f"{head}, at the seeds' noise only: with one draw per task the variance between dataset "
+                    "draws is unknown, so this interval is too narrow for a claim about the method."
+                )
+                continue
+            width = max(r.half_width, projected)
+            power = "reaches" if width <= TARGET_HALF_WIDTH else "does not reach"
+            lines.append(
+                f"{head}. Half-width {r.half_width:.1f} by the bootstrap, {projected:.1f} projected from the "
+                f"variance components: the wider {power} the target of {TARGET_HALF_WIDTH:g} points"
+                + ("." if width <= TARGET_HALF_WIDTH else f"; about {int(r.draws_for_8)} draws per task would.")
+            )
     return lines
 
 
@@ -253,17 +277,19 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--output", default="results/replication")
     parser.add_argument("--bootstrap", type=int, default=10_000)
     args = parser.parse_args(argv)
-    frames, about = [], []
+    frames, about, sweep_seeds = [], [], {}
     for name in args.draws.split(","):
         cfg = load_experiment(name)
+        sweep_seeds[cfg.name] = cfg.sweep_seed
         runs, stacks = draw_runs(cfg, args.results_dir)
-        per_task = runs[runs.condition != "sweep"].groupby("task").size().to_dict() if len(runs) else {}
+        cells = runs[~runs.condition.isin(["sweep", "global_swept"])] if len(runs) else runs
+        per_task = cells.groupby("task").size().to_dict() if len(runs) else {}
         about.append(
             {
                 "draw": cfg.name,
                 "dataset_seed": cfg.dataset_seed,
                 "cells": int(len(runs[runs.condition != "global_swept"])) if len(runs) else 0,
-                "condition_runs_per_task": json.dumps(per_task),
+                "condition_cells_per_task": json.dumps(per_task),
                 "stack": "; ".join(stacks),
             }
         )
@@ -275,9 +301,12 @@ def main(argv: list[str] | None = None) -> int:
     runs = pd.concat(frames, ignore_index=True)
     runs = runs[runs.condition != "sweep"]
     paired = paired_table(runs, n=args.bootstrap)
+    held_out = held_out_table(runs, sweep_seeds, n=args.bootstrap)
+    tasks = runs["task"].nunique()
     success = success_table(runs)
     out = Path(args.output)
     atomic_write_frame(paired, out / "paired.csv")
+    atomic_write_frame(held_out, out / "paired_held_out.csv")
     atomic_write_frame(success, out / "success.csv")
     atomic_write_frame(pd.DataFrame(about), out / "draws.csv")
     command = "python -m lerobot_phasecure.experiments.replication " + " ".join(
@@ -289,19 +318,21 @@ def main(argv: list[str] | None = None) -> int:
         f"Command: `{command}` on {platform.machine()} Linux, {os.cpu_count()} CPU cores, no GPU, after "
         "`phasecure reproduce --config=<draw>` for each draw (the cells are under `results/<draw>/`).",
         "",
-        "Each draw is the paper's protocol (80 episodes, 64 with early release, keep 60, five training seeds, 30 "
-        "rollouts) on its own dataset seed, with its own sweep. A - B per task is the mean over draws of the mean "
-        "over seeds of the paired difference; its 95% interval resamples draws, then seeds within each draw "
-        f"({args.bootstrap} replicates). Pooled: the mean of the three task differences, each task resampled on its "
-        "own (tasks are strata, not a sample). `per_draw`: the difference on each draw (pooled: the mean over "
-        "tasks). `s_draw`, `s_seed`: the between-draw and within-draw standard deviations of the difference "
-        "(random-effects moments; s_draw needs two draws or more); `projected_half_width` and `draws_for_8`: the "
-        "normal half-width they imply with this many draws, and the draws per task it would take to reach "
-        f"{TARGET_HALF_WIDTH:g} points. With few draws the percentile bootstrap over draws is too narrow (two draws "
-        "give it one degree of freedom); the projected half-width is the better guide to the power reached. "
-        "`global_swept`: per draw and task, the candidate global metric with the best success on the sweep seed; "
-        "`labels`: phase-gated with the metrics `phasecure select` chose from 4 clean and 4 defective labelled "
-        "episodes.",
+        "Each draw is the paper's protocol (80 episodes, 64 with early release, keep 60, five training seeds, "
+        "30 rollouts) on its own dataset seed, with its own sweep. A - B per task is the mean over draws of the "
+        "mean over seeds of the paired difference; its 95% interval resamples draws, then seeds within each "
+        f"draw ({args.bootstrap} replicates). Pooled: the mean of the {tasks} task differences, each task "
+        "resampled on its own (tasks are strata, not a sample); a pooled row's `draws` is the fewest any task "
+        "has, its `differences` counts every (task, draw, seed) difference. `per_draw`: the difference on each "
+        "draw (pooled: the mean over the tasks that have it). `s_draw`, `s_seed`: the between-draw and "
+        "within-draw standard deviations of the difference (random-effects moments; s_draw needs two draws or "
+        "more); `projected_half_width`: the normal half-width they imply with this many draws; `draws_for_8`: "
+        "the draws per task that would bring the wider of the two half-widths to "
+        f"{TARGET_HALF_WIDTH:g} points. With few draws the percentile bootstrap over draws is too narrow (two "
+        "draws give it one degree of freedom); the projected half-width is the better guide to the power "
+        "reached. `global_swept`: per draw and task, the candidate global metric with the best success on the "
+        "sweep seed; `labels`: phase-gated with the metrics `phasecure select` chose from 4 clean and 4 "
+        "defective labelled episodes.",
         "",
         "## Draws",
         "",
@@ -309,11 +340,18 @@ def main(argv: list[str] | None = None) -> int:
         "",
         "## Verdict on the paper's headline",
         "",
-        *verdict(paired),
+        *verdict(paired, held_out),
         "",
         "## Paired differences (points), A - B",
         "",
         _md(paired),
+        "",
+        "## Without the sweep seed",
+        "",
+        "The pairs with a condition chosen on the sweep seed (phase-gated's metrics, the swept global's metric), "
+        "over the other seeds of each draw.",
+        "",
+        _md(held_out),
         "",
         "## Success (%) per draw, mean over seeds",
         "",

@@ -321,6 +321,8 @@ def finished_cells(cfg: ExperimentConfig, results_dir: str | Path = "results") -
                 stacks.setdefault(_stack_id(stack), []).append(cell)
         # The swept global's other seeds, known once its candidates on the sweep seed are read.
         for cell in swept_global_cells(cfg, task, done):
+            if cell in done:  # also planned, by global_candidates
+                continue
             path = cell_path(results, cell)
             try:
                 result = json.loads(path.read_text())
