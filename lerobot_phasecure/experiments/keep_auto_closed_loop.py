@@ -37,6 +37,7 @@ from lerobot_phasecure.engine.episodes import load_episodes
 from lerobot_phasecure.engine.io import atomic_write_frame, atomic_write_text
 from lerobot_phasecure.experiments.cells import Cell, cell_key, cell_payload, curated_set, dataset_dir, run_cell
 from lerobot_phasecure.experiments.config import ExperimentConfig, load_experiment
+from lerobot_phasecure.experiments.runner import finished_by_training
 from lerobot_phasecure.experiments.tables import bootstrap_ci
 
 RANKINGS = ("uniform", "sweep_free", "phase_gated")
@@ -51,12 +52,9 @@ def work_key(payload: dict, kept: list[int]) -> str:
 
 
 def committed_index(cells_dir: Path) -> dict[str, dict]:
-    """The committed cells under `cells_dir`, by `work_key`."""
-    found = {}
-    for path in sorted(cells_dir.glob("*/*.json")):
-        result = json.loads(path.read_text())
-        found.setdefault(work_key(result["payload"], result["kept_episodes"]), result)
-    return found
+    """The committed cells under `cells_dir`, by `work_key` (the runner's walker, keyed by
+    what is trained whatever the stack)."""
+    return finished_by_training(cells_dir.parent, key=work_key)
 
 
 def level_config(cfg: ExperimentConfig, percent: int) -> ExperimentConfig:

@@ -174,17 +174,23 @@ class RayExecutor:
             yield self.ray.get(done[0])
 
 
-def finished_by_training(results: Path, tasks: set[str]) -> dict[str, dict]:
-    """The finished cells of `tasks` on disk, by training key."""
+def finished_by_training(
+    results: Path, tasks: set[str] | None = None, key: Callable[[dict, list[int]], str] = training_key
+) -> dict[str, dict]:
+    """The finished cells of `tasks` (default: every task) under `results/cells/`, by `key`
+    of their payload and kept episodes (default `training_key`: what is trained, on this
+    stack); the first cell in path order wins a key. A file that does not parse, or whose
+    key is not its payload's, is left out."""
     found = {}
-    for task in sorted(tasks):
-        for path in sorted((results / "cells" / task).glob("*.json")):
-            try:
-                result = json.loads(path.read_text())
-                if result.get("key") == cell_key(result["payload"]):
-                    found.setdefault(training_key(result["payload"], result["kept_episodes"]), result)
-            except (json.JSONDecodeError, KeyError, TypeError):
-                continue
+    for path in sorted((results / "cells").glob("*/*.json")):
+        if tasks is not None and path.parent.name not in tasks:
+            continue
+        try:
+            result = json.loads(path.read_text())
+            if result.get("key") == cell_key(result["payload"]):
+                found.setdefault(key(result["payload"], result["kept_episodes"]), result)
+        except (json.JSONDecodeError, KeyError, TypeError):
+            continue
     return found
 
 
