@@ -37,7 +37,7 @@ from lerobot_phasecure.engine.episodes import load_episodes
 from lerobot_phasecure.engine.io import atomic_write_frame, atomic_write_text
 from lerobot_phasecure.experiments.cells import Cell, cell_key, cell_payload, curated_set, dataset_dir, run_cell
 from lerobot_phasecure.experiments.config import ExperimentConfig, load_experiment
-from lerobot_phasecure.experiments.runner import finished_by_training
+from lerobot_phasecure.experiments.runner import ensure_datasets, finished_by_training
 from lerobot_phasecure.experiments.tables import bootstrap_ci
 
 RANKINGS = ("uniform", "sweep_free", "phase_gated")
@@ -179,9 +179,6 @@ def main(argv: list[str] | None = None) -> int:
         oracle.update({(cfg.name, t, s): v for (t, s), v in oracle_rates(cfg, results).items()})
     levels = [int(x) for x in args.levels.split(",") if x]
     if levels:
-        # The runner brings in the testbed (LIBERO) only for the extra datasets.
-        from lerobot_phasecure.experiments.runner import ensure_datasets
-
         base = load_experiment("paper")
         for percent in levels:
             cfg = level_config(base, percent)
