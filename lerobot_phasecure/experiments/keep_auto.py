@@ -9,8 +9,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import sys
 from pathlib import Path
 
@@ -20,6 +18,7 @@ from lerobot_phasecure import curate, load_episodes
 from lerobot_phasecure.engine.diagnostics import load_ground_truth
 from lerobot_phasecure.engine.io import atomic_write_frame, atomic_write_text
 from lerobot_phasecure.engine.metric_choice import choose_metrics
+from lerobot_phasecure.experiments.tables import command_on_machine
 
 TASKS = ("libero_object_0", "libero_spatial_0", "libero_goal_8")
 
@@ -75,11 +74,11 @@ def main(argv: list[str] | None = None) -> int:
     frame = pd.DataFrame(rows)
     out = Path(args.output)
     atomic_write_frame(frame, out / "detection.csv")
-    command = "python -m lerobot_phasecure.experiments.keep_auto " + " ".join(sys.argv[1:] if argv is None else argv)
+    command = command_on_machine("lerobot_phasecure.experiments.keep_auto", argv)
     lines = [
         "# `keep_fraction=auto` on the paper's datasets: what it keeps (no training)",
         "",
-        f"Command: `{command}` on {platform.machine()} Linux, {os.cpu_count()} CPU cores, no GPU; the datasets of "
+        f"Command: {command}; the datasets of "
         "`phasecure reproduce --config=paper` (80 episodes, 16 clean, 64 with early release). `auto`: the cut "
         f"from the scores alone; `fixed`: the paper's {args.fixed_keep}. Clean counts from the ground truth.",
         "",

@@ -26,7 +26,6 @@ import dataclasses
 import json
 import multiprocessing as mp
 import os
-import platform
 import sys
 from pathlib import Path
 
@@ -38,7 +37,7 @@ from lerobot_phasecure.engine.io import atomic_write_frame, atomic_write_text
 from lerobot_phasecure.experiments.cells import Cell, cell_key, cell_payload, curated_set, dataset_dir, run_cell
 from lerobot_phasecure.experiments.config import ExperimentConfig, load_experiment
 from lerobot_phasecure.experiments.runner import ensure_datasets, finished_by_training
-from lerobot_phasecure.experiments.tables import bootstrap_ci
+from lerobot_phasecure.experiments.tables import bootstrap_ci, command_on_machine
 
 RANKINGS = ("uniform", "sweep_free", "phase_gated")
 
@@ -203,13 +202,11 @@ def main(argv: list[str] | None = None) -> int:
         by_config[config] = summarise(group, orc, fixed_keep)
     summary = pd.concat(by_config.values(), ignore_index=True)
     atomic_write_frame(summary, out / "summary.csv")
-    command = "python -m lerobot_phasecure.experiments.keep_auto_closed_loop " + " ".join(
-        sys.argv[1:] if argv is None else argv
-    )
+    command = command_on_machine("lerobot_phasecure.experiments.keep_auto_closed_loop", argv)
     lines = [
         "# The auto keep rule in closed loop, against the fixed keep and the oracle",
         "",
-        f"Command: `{command}` on {platform.machine()} Linux, {os.cpu_count()} CPU cores, no GPU. Success in % "
+        f"Command: {command}. Success in % "
         "over 30 rollouts per seed, mean over the seeds; `auto - fixed`: mean paired difference in points with a "
         "95% bootstrap interval over the task-seed pairs (10,000 draws) and wins/ties/losses of auto; `of oracle`: "
         f"success as a fraction of the oracle's (the clean set, same seeds). Fixed keep: {fixed_keep} of "

@@ -20,8 +20,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import sys
 from pathlib import Path
 
@@ -36,6 +34,7 @@ from lerobot_phasecure.engine.metric_choice import choose_metrics, select_from_l
 from lerobot_phasecure.engine.strategies import Selection
 from lerobot_phasecure.experiments.cells import dataset_dir, draw_labels
 from lerobot_phasecure.experiments.config import load_experiment
+from lerobot_phasecure.experiments.tables import command_on_machine
 
 
 def run_task(
@@ -106,11 +105,11 @@ def run_configs(args) -> int:
     summary = frame.groupby(keys, sort=False)["auroc_unlabelled"].agg(["mean", "min", "max", "count"]).reset_index()
     per_draw = frame.groupby([*keys, "dataset_draw"], sort=False)["auroc_unlabelled"].mean().unstack("dataset_draw")
     atomic_write_frame(summary, out / "summary.csv")
-    command = "python -m lerobot_phasecure.experiments.label_draws " + " ".join(args.argv)
+    command = command_on_machine("lerobot_phasecure.experiments.label_draws", args.argv)
     text = [
         "# Metrics chosen from k labelled episodes, on every dataset draw: detection on the rest",
         "",
-        f"Command: `{command}` on {platform.machine()} Linux, {os.cpu_count()} CPU cores, no GPU, after "
+        f"Command: {command}, after "
         "`phasecure reproduce --config=<draw>` for each draw (its datasets and its sweep's selection).",
         "",
         f"Per dataset draw and task, {args.draws} label draws (seeds {args.seed} to {args.seed + args.draws - 1}) of "
@@ -169,9 +168,7 @@ def main(argv: list[str] | None = None) -> int:
     atomic_write_frame(frame, out / "draws.csv")
     summary = summarise(frame)
     atomic_write_frame(summary, out / "summary.csv")
-    command = "python -m lerobot_phasecure.experiments.label_draws " + " ".join(
-        argv if argv is not None else sys.argv[1:]
-    )
+    command = command_on_machine("lerobot_phasecure.experiments.label_draws", argv)
     text = [
         "# Metrics chosen from a few labelled episodes: detection on the rest",
         "",
@@ -182,7 +179,7 @@ def main(argv: list[str] | None = None) -> int:
         "`sweep_free:*` the label-free choice (`choose_metrics`). The sweep and sweep-free selections do not "
         "depend on the draw; their range comes from which episodes are left unlabelled.",
         "",
-        f"Command: `{command}` on {platform.machine()} Linux, {os.cpu_count()} CPU cores, no GPU; the datasets "
+        f"Command: {command}; the datasets "
         "are those of `phasecure reproduce --config=paper` (`phasecure generate --output_dir=DIR "
         "--action_noise=0.3 --seed=0`: 80 episodes, 64 with early release).",
         "",

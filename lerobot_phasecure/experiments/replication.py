@@ -19,8 +19,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
-import platform
 import sys
 from pathlib import Path
 
@@ -31,7 +29,14 @@ from lerobot_phasecure.engine.io import atomic_write_frame, atomic_write_text
 from lerobot_phasecure.experiments.cells import describe_stack
 from lerobot_phasecure.experiments.config import ExperimentConfig, load_experiment
 from lerobot_phasecure.experiments.runner import finished_cells
-from lerobot_phasecure.experiments.tables import SWEEP_CHOSEN, candidates_frame, results_frame, swept_global
+from lerobot_phasecure.experiments.tables import (
+    SWEEP_CHOSEN,
+    candidates_frame,
+    command_on_machine,
+    md_table,
+    results_frame,
+    swept_global,
+)
 
 # The comparisons of the replication, A - B. The first two are the paper's headline (phase-
 # gated against the same metric applied uniformly, and against a global metric chosen the
@@ -220,14 +225,6 @@ def success_table(runs: pd.DataFrame) -> pd.DataFrame:
     return out.rename(columns={"count": "seeds"})
 
 
-def _md(frame: pd.DataFrame) -> str:
-    head = "| " + " | ".join(frame.columns) + " |"
-    rule = "|" + "---|" * len(frame.columns)
-    body = ["| " + " | ".join("" if v is None or (isinstance(v, float) and math.isnan(v)) else str(v) for v in r) + " |"
-            for r in frame.itertuples(index=False)]  # fmt: skip
-    return "\n".join([head, rule, *body])
-
-
 def verdict(paired: pd.DataFrame, held_out: pd.DataFrame | None = None) -> list[str]:
     """One sentence per headline comparison, read off the pooled row (and the same without
     the sweep seed). The power is judged by the wider of the bootstrap half-width and the
@@ -309,13 +306,11 @@ def main(argv: list[str] | None = None) -> int:
     atomic_write_frame(held_out, out / "paired_held_out.csv")
     atomic_write_frame(success, out / "success.csv")
     atomic_write_frame(pd.DataFrame(about), out / "draws.csv")
-    command = "python -m lerobot_phasecure.experiments.replication " + " ".join(
-        argv if argv is not None else sys.argv[1:]
-    )
+    command = command_on_machine("lerobot_phasecure.experiments.replication", argv)
     text = [
         "# Replication: independent dataset draws, pooled with a hierarchical bootstrap",
         "",
-        f"Command: `{command}` on {platform.machine()} Linux, {os.cpu_count()} CPU cores, no GPU, after "
+        f"Command: {command}, after "
         "`phasecure reproduce --config=<draw>` for each draw (the cells are under `results/<draw>/`).",
         "",
         "Each draw is the paper's protocol (80 episodes, 64 with early release, keep 60, five training seeds, "
@@ -336,7 +331,7 @@ def main(argv: list[str] | None = None) -> int:
         "",
         "## Draws",
         "",
-        _md(pd.DataFrame(about)),
+        md_table(pd.DataFrame(about)).rstrip("\n"),
         "",
         "## Verdict on the paper's headline",
         "",
@@ -344,22 +339,22 @@ def main(argv: list[str] | None = None) -> int:
         "",
         "## Paired differences (points), A - B",
         "",
-        _md(paired),
+        md_table(paired).rstrip("\n"),
         "",
         "## Without the sweep seed",
         "",
         "The pairs with a condition chosen on the sweep seed (phase-gated's metrics, the swept global's metric), "
         "over the other seeds of each draw.",
         "",
-        _md(held_out),
+        md_table(held_out).rstrip("\n"),
         "",
         "## Success (%) per draw, mean over seeds",
         "",
-        _md(
+        md_table(
             success.pivot_table(index=["condition", "task"], columns="draw", values="mean", sort=False)
             .round(1)
             .reset_index()
-        ),  # fmt: skip
+        ).rstrip("\n"),  # fmt: skip
         "",
     ]
     atomic_write_text(out / "README.md", "\n".join(text))

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import platform
 import sys
 from importlib.metadata import version
@@ -247,7 +248,15 @@ def timing_frame(frame: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame([*rows, shares("all", ran)])
 
 
-def _md(frame: pd.DataFrame) -> str:
+def command_on_machine(module: str, argv: list[str] | None) -> str:
+    """ "`python -m <module> <argv>` on <arch> Linux, <n> CPU cores, no GPU": how an
+    experiment module's output says what made it (`argv` None: this process's)."""
+    args = " ".join(sys.argv[1:] if argv is None else argv)
+    return f"`python -m {module} {args}` on {platform.machine()} Linux, {os.cpu_count()} CPU cores, no GPU"
+
+
+def md_table(frame: pd.DataFrame) -> str:
+    """A markdown table of `frame` (NaN and None as empty cells), ending in a newline."""
     cols = list(frame.columns)
     lines = ["| " + " | ".join(map(str, cols)) + " |", "|" + "---|" * len(cols)]
     for _, row in frame.iterrows():
@@ -257,7 +266,7 @@ def _md(frame: pd.DataFrame) -> str:
 
 def write_table(results: Path, name: str, frame: pd.DataFrame, title: str, note: str = "") -> str:
     atomic_write_frame(frame, results / f"{name}.csv")
-    text = f"## {title}\n\n{note}\n\n{_md(frame)}" if note else f"## {title}\n\n{_md(frame)}"
+    text = f"## {title}\n\n{note}\n\n{md_table(frame)}" if note else f"## {title}\n\n{md_table(frame)}"
     atomic_write_text(results / f"{name}.md", text)
     return text
 
