@@ -125,10 +125,14 @@ def test_a_rerun_skips_finished_cells_and_a_change_reruns_only_what_it_touches(o
     first_wall = smoke[3]
     cells = cells_dir(base, cfg, results)
     files = {p.name: p.stat().st_mtime_ns for p in cells.glob("*.json")}
+    recorded = smoke[2]["timing"]["wall_seconds"]
     t0 = time.perf_counter()
-    run_experiment(cfg, results, workers=2, work_dir=base / "work", progress=False)
+    summary = run_experiment(cfg, results, workers=2, work_dir=base / "work", progress=False)
+    resumed = time.perf_counter() - t0
     assert {p.name: p.stat().st_mtime_ns for p in cells.glob("*.json")} == files
-    assert time.perf_counter() - t0 < first_wall / 3
+    assert resumed < first_wall / 3
+    # The resumed run's wall time is added to the first run's, not put in its place.
+    assert recorded < summary["timing"]["wall_seconds"] <= recorded + resumed
 
     changed_cfg = copy.deepcopy(cfg)  # the shared configuration stays as the smoke run made it
     changed_cfg.global_metric.metric = "gripper_timing"

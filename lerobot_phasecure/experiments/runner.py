@@ -352,10 +352,16 @@ def collect_results(cfg: ExperimentConfig, results_dir: str | Path = "results", 
     if len(stacks) > 1:
         found = "; ".join(f"{len(c)} cells on [{describe_stack(json.loads(s))}]" for s, c in stacks.items())
         raise StackMismatchError(f"{results} mixes the cells of several stacks ({found}); its tables would mix them.")
+    wall = _previous_wall(results) + add_wall_seconds
+    return write_tables(cfg, results, done, selections, wall_seconds=wall, data_seconds=float("nan"))
+
+
+def _previous_wall(results: Path) -> float:
+    """The wall time recorded by the invocations that wrote `results`' tables before (0 if
+    none did; an invocation stopped before writing its tables is not counted)."""
     previous = results / "summary.json"
     wall = json.loads(previous.read_text())["timing"]["wall_seconds"] if previous.is_file() else 0.0
-    wall = (wall if wall == wall else 0.0) + add_wall_seconds  # NaN (unknown) counts as 0
-    return write_tables(cfg, results, done, selections, wall_seconds=wall, data_seconds=float("nan"))
+    return wall if wall == wall else 0.0  # NaN (unknown) counts as 0
 
 
 def restrict(cfg: ExperimentConfig, tasks: list[str] | None, conditions: list[str] | None) -> ExperimentConfig:
@@ -435,8 +441,10 @@ def run_experiment(
                 condition_cells(cfg, task, dependent=True) + swept, cfg, results, work, pool, selections, progress
             )
         )
-    wall = time.perf_counter() - t0
+    elapsed = time.perf_counter() - t0
     write_detection(full, results_dir)
     if part:
-        return collect_results(full, results_dir, add_wall_seconds=wall)
+        return collect_results(full, results_dir, add_wall_seconds=elapsed)
+    # A resumed run adds the wall time of the earlier parts that wrote tables.
+    wall = _previous_wall(results) + elapsed
     return write_tables(cfg, results, done, selections, wall_seconds=wall, data_seconds=t_data)

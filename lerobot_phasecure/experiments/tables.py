@@ -492,7 +492,9 @@ def write_tables(
         + ", ".join(f"{k} {v}" for k, v in summary["versions"].items())
         + ".\n\n"
         f"Wall time {wall_seconds / 60:.1f} min for {timing['cells']} cells ({timing['cells_run']} run, the rest the "
-        f"same work as a run cell); summed over the cells run: training "
+        "same work as a run cell; the wall time sums the invocations that wrote these tables, so a resumed run "
+        "counts its earlier parts and an invocation stopped before writing tables is not counted); summed over "
+        f"the cells run: training "
         f"{timing['train_seconds'] / 60:.1f} min, evaluation {timing['eval_seconds'] / 60:.1f} min (simulator "
         f"steps {timing['sim_seconds'] / 60:.1f} min, policy {timing['policy_seconds'] / 60:.1f} min, "
         f"{timing['env_steps']} steps).\n\n"
