@@ -5,6 +5,7 @@ dataset draws."""
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 
 import numpy as np
@@ -22,6 +23,7 @@ from lerobot_phasecure.experiments.replication import (
     paired_diffs,
     paired_table,
     projected_half_width,
+    same_draw_table,
     variance_components,
 )
 
@@ -269,3 +271,22 @@ def test_finished_cells_reads_the_swept_globals_other_seeds_once_its_choice_is_k
     done, _, _ = finished_cells(cfg, results)
     assert {c.seed for c in done if c.condition == f"global:{best}"} == set(cfg.seeds)
     assert Cell("libero_goal_8", "global:smoothness", others[0]) not in done
+
+
+def test_same_draw_compares_the_cells_both_runs_hold_and_names_the_ones_that_differ(tmp_path):
+    def cell(run, task, name, successes, kept):
+        path = tmp_path / run / "cells" / task / f"{name}.json"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps({"successes": successes, "kept_episodes": kept}))
+
+    cell("old", "t", "uniform__s0", 10, [0, 1, 2])
+    cell("new", "t", "uniform__s0", 10, [2, 1, 0])  # same set, another order
+    cell("old", "t", "oracle__s0", 20, [0, 1])
+    cell("new", "t", "oracle__s0", 19, [0, 1])
+    cell("old", "t", "global__s0", 5, [3])
+    cell("new", "t", "global__s0", 5, [4])
+    cell("new", "t", "labels__s0", 7, [0])  # only in one run: not compared
+    table = same_draw_table(tmp_path, "old", "new")
+    row = table.iloc[0]
+    assert (row.cells_compared, row.same_successes, row.same_kept_episodes) == (3, 2, 2)
+    assert row.differing == "oracle__s0: 20 -> 19"

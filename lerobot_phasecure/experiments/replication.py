@@ -267,12 +267,49 @@ def verdict(paired: pd.DataFrame, held_out: pd.DataFrame | None = None) -> list[
     return lines
 
 
+def same_draw_table(results_dir: str | Path, a: str, b: str) -> pd.DataFrame:
+    """The cells two experiments share by name (task, condition, seed), compared: for the
+    same dataset draw run twice (e.g. the committed cells and their re-run on another
+    stack), per task the cells compared, those with the same successes and the same kept
+    episodes, and the ones that differ (`a -> b` successes)."""
+    root_a, root_b = Path(results_dir) / a / "cells", Path(results_dir) / b / "cells"
+    rows = []
+    for task_dir in sorted(p for p in root_a.glob("*") if p.is_dir()):
+        compared = same_success = same_kept = 0
+        differ = []
+        for path in sorted(task_dir.glob("*.json")):
+            other = root_b / task_dir.name / path.name
+            if not other.is_file():
+                continue
+            x, y = json.loads(path.read_text()), json.loads(other.read_text())
+            compared += 1
+            same_success += x["successes"] == y["successes"]
+            same_kept += sorted(x["kept_episodes"]) == sorted(y["kept_episodes"])
+            if x["successes"] != y["successes"]:
+                differ.append(f"{path.stem}: {x['successes']} -> {y['successes']}")
+        if compared:
+            rows.append(
+                {
+                    "task": task_dir.name,
+                    "cells_compared": compared,
+                    "same_successes": same_success,
+                    "same_kept_episodes": same_kept,
+                    "differing": "; ".join(differ),
+                }
+            )
+    return pd.DataFrame(rows, columns=["task", "cells_compared", "same_successes", "same_kept_episodes", "differing"])
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--draws", required=True, help="comma-separated experiment configs, one per dataset draw")
     parser.add_argument("--results_dir", default="results")
     parser.add_argument("--output", default="results/replication")
     parser.add_argument("--bootstrap", type=int, default=10_000)
+    parser.add_argument(
+        "--same_draw",
+        help="A:B, two experiments of one dataset draw (e.g. paper:replication_draw0): compare the cells they share",
+    )
     args = parser.parse_args(argv)
     frames, about, sweep_seeds = [], [], {}
     for name in args.draws.split(","):
@@ -306,6 +343,20 @@ def main(argv: list[str] | None = None) -> int:
     atomic_write_frame(held_out, out / "paired_held_out.csv")
     atomic_write_frame(success, out / "success.csv")
     atomic_write_frame(pd.DataFrame(about), out / "draws.csv")
+    same_draw = []
+    if args.same_draw:
+        a, b = args.same_draw.split(":")
+        compared = same_draw_table(args.results_dir, a, b)
+        atomic_write_frame(compared, out / "same_draw.csv")
+        same_draw = [
+            f"## One draw, two runs: `{a}` against `{b}`",
+            "",
+            "The cells both hold (same task, condition and seed), compared: the number of successes and the kept "
+            "episodes.",
+            "",
+            md_table(compared).rstrip("\n"),
+            "",
+        ]
     command = command_on_machine("lerobot_phasecure.experiments.replication", argv)
     text = [
         "# Replication: independent dataset draws, pooled with a hierarchical bootstrap",
@@ -333,6 +384,7 @@ def main(argv: list[str] | None = None) -> int:
         "",
         md_table(pd.DataFrame(about)).rstrip("\n"),
         "",
+        *same_draw,
         "## Verdict on the paper's headline",
         "",
         *verdict(paired, held_out),
